@@ -1,0 +1,220 @@
+//! Mapping-core parameters (system.md §5, §7–§9) and the mapper process.
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+use crate::{Validate, Violations};
+
+/// Which σ(ρ) of the range table (system.md §1) the DAF threshold uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SigmaPolicy {
+    /// σ_static while robot and table stand still, σ_system otherwise.
+    Auto,
+    /// Always σ_static.
+    Static,
+    /// Always σ_system.
+    System,
+}
+
+/// Dynamic adaptive filter (Eq. 9–11).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DafConfig {
+    /// |v_target|: fastest expected moving object, cm/s (pedestrians < 100).
+    pub v_target_cmps: f64,
+    pub sigma: SigmaPolicy,
+    /// Below these the robot / table count as still (for `sigma = "auto"`).
+    pub still_speed_cmps: f64,
+    pub still_rate_dps: f64,
+    /// Whether v_target enters δ while the whole scene is still (experiment 1:
+    /// "fixed target", δ = 1 cm). With `false`, a still robot and table use
+    /// δ = σ_static alone.
+    pub v_target_when_still: bool,
+}
+
+impl Default for DafConfig {
+    fn default() -> Self {
+        Self {
+            v_target_cmps: 100.0,
+            sigma: SigmaPolicy::Auto,
+            still_speed_cmps: 0.5,
+            still_rate_dps: 0.05,
+            v_target_when_still: false,
+        }
+    }
+}
+
+impl Validate for DafConfig {
+    fn validate(&self, v: &mut Violations) {
+        v.range("v_target_cmps", self.v_target_cmps, 0.0, 1000.0);
+        v.range("still_speed_cmps", self.still_speed_cmps, 0.0, 100.0);
+        v.range("still_rate_dps", self.still_rate_dps, 0.0, 10.0);
+    }
+}
+
+/// The elevation grid (Eq. 8).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GridConfig {
+    /// Cell side, metres (3 cm).
+    pub cell_m: f64,
+    /// Height quantum, metres (2 cm).
+    pub height_step_m: f64,
+    /// Side of a storage chunk in cells (sparse storage, allocated on demand).
+    pub chunk_cells: u32,
+    /// Points farther than this from the scanner build no cell, metres.
+    pub max_range_m: f64,
+    /// Points below / above these heights (world z) are outside the map, metres.
+    pub min_height_m: f64,
+    pub max_height_m: f64,
+}
+
+impl Default for GridConfig {
+    fn default() -> Self {
+        Self { cell_m: 0.03, height_step_m: 0.02, chunk_cells: 64, max_range_m: 8.0, min_height_m: -2.0, max_height_m: 3.0 }
+    }
+}
+
+impl Validate for GridConfig {
+    fn validate(&self, v: &mut Violations) {
+        v.range("cell_m", self.cell_m, 0.005, 1.0);
+        v.range("height_step_m", self.height_step_m, 0.001, 0.5);
+        v.range("chunk_cells", f64::from(self.chunk_cells), 8.0, 1024.0);
+        v.range("max_range_m", self.max_range_m, 0.1, 80.0);
+        v.range("min_height_m", self.min_height_m, -100.0, 0.0);
+        v.range("max_height_m", self.max_height_m, 0.0, 100.0);
+    }
+}
+
+/// What the map assumes in cells nothing was seen in (system.md §6.4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BlindAreaPolicy {
+    /// The original: blind areas are height 0 (the wheel-contact plane).
+    Zero,
+    /// Fill from the known neighbours (Eq. 12 hole filling) only; otherwise unknown.
+    Interpolate,
+}
+
+/// Median + Gaussian smoothing and hole filling (Eq. 12).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SmoothingConfig {
+    /// R: the (2R+1)² neighbourhood (original R = 2).
+    pub radius_cells: u32,
+    /// k in e^(−k(i²+j²)); smaller = smoother.
+    pub k: f64,
+    /// Median window radius applied before the Gaussian (0 = off).
+    pub median_radius_cells: u32,
+    /// Minimum known cells in the neighbourhood to fill a hole.
+    pub min_known_for_fill: u32,
+    pub blind_area: BlindAreaPolicy,
+}
+
+impl Default for SmoothingConfig {
+    fn default() -> Self {
+        Self { radius_cells: 2, k: 0.5, median_radius_cells: 1, min_known_for_fill: 2, blind_area: BlindAreaPolicy::Interpolate }
+    }
+}
+
+impl Validate for SmoothingConfig {
+    fn validate(&self, v: &mut Violations) {
+        v.range("radius_cells", f64::from(self.radius_cells), 0.0, 8.0);
+        v.positive("k", self.k);
+        v.range("median_radius_cells", f64::from(self.median_radius_cells), 0.0, 4.0);
+        v.range("min_known_for_fill", f64::from(self.min_known_for_fill), 1.0, 81.0);
+    }
+}
+
+/// Flatness and obstacle memory (Eq. 13–14), the front strip and local map.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FlatnessConfig {
+    /// Gradient above which a cell is an obstacle, cm, judged on unquantised
+    /// cell heights (system.md §9: a 5 cm step is an obstacle, 3 cm is not).
+    pub threshold_cm: f64,
+    /// Added to the obstacle memory per observation with g > threshold (Eq. 14).
+    pub obstacle_increment: i32,
+    /// Cap of the obstacle memory.
+    pub obstacle_cap: i32,
+    /// Forgetting period, s: every period, −1 on each obstacle cell nearby.
+    pub forget_period_s: f64,
+    /// Side of the forgetting square around the robot, cells (300 = 9 m).
+    pub forget_area_cells: u32,
+    /// Front strip: across the heading (100 = 3 m) and along it (10 = 0.3 m).
+    pub strip_width_cells: u32,
+    pub strip_depth_cells: u32,
+    /// Distance from the robot origin to the strip's near edge, metres.
+    pub strip_offset_m: f64,
+    /// Unknown cells above this share make the strip "unknown".
+    pub strip_max_unknown_fraction: f64,
+}
+
+impl Default for FlatnessConfig {
+    fn default() -> Self {
+        Self {
+            threshold_cm: 4.0,
+            obstacle_increment: 2,
+            obstacle_cap: 9,
+            forget_period_s: 10.0,
+            forget_area_cells: 300,
+            strip_width_cells: 100,
+            strip_depth_cells: 10,
+            strip_offset_m: 0.3,
+            strip_max_unknown_fraction: 0.5,
+        }
+    }
+}
+
+impl Validate for FlatnessConfig {
+    fn validate(&self, v: &mut Violations) {
+        v.range("threshold_cm", self.threshold_cm, 0.5, 100.0);
+        v.range("obstacle_increment", f64::from(self.obstacle_increment), 1.0, 9.0);
+        v.range("obstacle_cap", f64::from(self.obstacle_cap), 1.0, 9.0);
+        v.range("forget_period_s", self.forget_period_s, 0.1, 3600.0);
+        v.range("forget_area_cells", f64::from(self.forget_area_cells), 10.0, 10_000.0);
+        v.range("strip_width_cells", f64::from(self.strip_width_cells), 1.0, 1000.0);
+        v.range("strip_depth_cells", f64::from(self.strip_depth_cells), 1.0, 1000.0);
+        v.range("strip_offset_m", self.strip_offset_m, 0.0, 20.0);
+        v.range("strip_max_unknown_fraction", self.strip_max_unknown_fraction, 0.0, 1.0);
+    }
+}
+
+/// The mapper process: checkpoints and exports.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MapperConfig {
+    /// Checkpoint file (written atomically), relative to the config file.
+    pub checkpoint_path: PathBuf,
+    /// Checkpoint period, s.
+    pub checkpoint_period_s: f64,
+    /// Map export directory written at exit and on request.
+    pub export_dir: PathBuf,
+    /// Turntable/pose samples older than this before a beam are stale, ms.
+    pub max_state_age_ms: f64,
+    /// Per-cycle processing budget, ms; over it the mapper degrades (skips
+    /// far-cell smoothing, never the front strip).
+    pub cycle_budget_ms: f64,
+}
+
+impl Default for MapperConfig {
+    fn default() -> Self {
+        Self {
+            checkpoint_path: PathBuf::from("tilt3d-map.ckpt"),
+            checkpoint_period_s: 5.0,
+            export_dir: PathBuf::from("tilt3d-map"),
+            max_state_age_ms: 50.0,
+            cycle_budget_ms: 20.0,
+        }
+    }
+}
+
+impl Validate for MapperConfig {
+    fn validate(&self, v: &mut Violations) {
+        v.range("checkpoint_period_s", self.checkpoint_period_s, 0.1, 3600.0);
+        v.range("max_state_age_ms", self.max_state_age_ms, 1.0, 1000.0);
+        v.range("cycle_budget_ms", self.cycle_budget_ms, 1.0, 1000.0);
+    }
+}

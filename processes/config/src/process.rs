@@ -1,0 +1,120 @@
+//! Settings every process shares: IPC, logging, real-time; and the pose process.
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+use crate::{Validate, Violations};
+
+/// iceoryx2 settings of the process group. Every process of one group must
+/// use the same `root_path` and `prefix`; tests give each run its own.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IpcConfig {
+    /// iceoryx2 `global.root-path` (node files, event sockets).
+    pub root_path: PathBuf,
+    /// iceoryx2 `global.prefix` of every shared-memory segment.
+    pub prefix: String,
+    /// A consumer whose producer was silent for this long runs the dead-node
+    /// check, ms (3 cycles, iceoryx2-notes.md §6).
+    pub deadline_ms: u64,
+    /// Scan history kept by the scanner's service for a restarted mapper, scans
+    /// (≥ 1 s at 25 Hz).
+    pub scan_history: usize,
+    /// Heartbeat period, ms.
+    pub heartbeat_ms: u64,
+}
+
+impl Default for IpcConfig {
+    fn default() -> Self {
+        Self {
+            root_path: PathBuf::from("/tmp/iceoryx2/"),
+            prefix: "tilt3d_".to_string(),
+            deadline_ms: 120,
+            scan_history: 32,
+            heartbeat_ms: 500,
+        }
+    }
+}
+
+impl Validate for IpcConfig {
+    fn validate(&self, v: &mut Violations) {
+        if !self.root_path.is_absolute() {
+            v.push("root_path", format!("{} must be an absolute path", self.root_path.display()));
+        }
+        if self.prefix.is_empty() || !self.prefix.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
+            v.push("prefix", format!("{:?} must be non-empty ASCII letters, digits, '_' or '-'", self.prefix));
+        }
+        v.range("deadline_ms", self.deadline_ms as f64, 10.0, 10_000.0);
+        v.range("scan_history", self.scan_history as f64, 25.0, 1000.0);
+        v.range("heartbeat_ms", self.heartbeat_ms as f64, 10.0, 60_000.0);
+    }
+}
+
+/// Logging: an `EnvFilter` directive (`RUST_LOG` overrides it).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LogConfig {
+    pub filter: String,
+}
+
+impl Default for LogConfig {
+    fn default() -> Self {
+        Self { filter: "info,iceoryx2_bb_loggers=warn".to_string() }
+    }
+}
+
+/// Opt-in real-time settings of one process.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RealtimeConfig {
+    pub enabled: bool,
+    /// CPUs per role (e.g. `scanner = [1]`); empty = no pinning.
+    pub cpus: std::collections::BTreeMap<String, Vec<usize>>,
+    /// SCHED_FIFO priority per role (1..99); absent = SCHED_OTHER.
+    pub fifo_priority: std::collections::BTreeMap<String, i32>,
+    /// Lock all memory (`mlockall`) and pre-fault the buffers.
+    pub lock_memory: bool,
+}
+
+impl Default for RealtimeConfig {
+    fn default() -> Self {
+        Self { enabled: false, cpus: Default::default(), fifo_priority: Default::default(), lock_memory: true }
+    }
+}
+
+impl Validate for RealtimeConfig {
+    fn validate(&self, v: &mut Violations) {
+        for (role, p) in &self.fifo_priority {
+            v.range(&format!("fifo_priority.{role}"), f64::from(*p), 1.0, 99.0);
+        }
+    }
+}
+
+/// The pose process: dead reckoning from the robot base's sensors.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PoseConfig {
+    /// Serial device of the base (odometry, gyro, tilt sensor).
+    pub device: PathBuf,
+    /// `PoseStamped` publication rate, Hz (≥ 100).
+    pub rate_hz: f64,
+    /// Relative odometry error used for the position σ, e.g. 0.01.
+    pub odometry_sigma_rel: f64,
+    /// Gyro drift used for the heading σ, deg/s.
+    pub gyro_drift_dps: f64,
+}
+
+impl Default for PoseConfig {
+    fn default() -> Self {
+        Self { device: PathBuf::from("/dev/ttyUSB2"), rate_hz: 100.0, odometry_sigma_rel: 0.01, gyro_drift_dps: 0.01 }
+    }
+}
+
+impl Validate for PoseConfig {
+    fn validate(&self, v: &mut Violations) {
+        v.range("rate_hz", self.rate_hz, 100.0, 2000.0);
+        v.range("odometry_sigma_rel", self.odometry_sigma_rel, 0.0, 1.0);
+        v.range("gyro_drift_dps", self.gyro_drift_dps, 0.0, 10.0);
+    }
+}

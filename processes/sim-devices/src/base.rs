@@ -1,0 +1,1 @@
+//! Virtual robot base: wheel odometry, gyro, tilt sensor.

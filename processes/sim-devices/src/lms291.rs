@@ -1,0 +1,1 @@
+//! Virtual SICK LMS291 (issue 3).

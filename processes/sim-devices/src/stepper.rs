@@ -1,0 +1,1 @@
+//! Virtual stepper motion controller of the turntable.
