@@ -517,3 +517,180 @@ impl TurntableReply {
         core::str::from_utf8(&self.reason[..end]).unwrap_or("")
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use core::mem::{offset_of, size_of};
+
+    /// Pins the byte layout: any reordering or resizing fails here first,
+    /// and must come with a WIRE_VERSION bump.
+    #[test]
+    fn scan_packet_layout() {
+        assert_eq!(size_of::<ScanPacket>(), 864);
+        assert_eq!(offset_of!(ScanPacket, seq), 0);
+        assert_eq!(offset_of!(ScanPacket, first_beam_stamp_ns), 8);
+        assert_eq!(offset_of!(ScanPacket, last_beam_stamp_ns), 16);
+        assert_eq!(offset_of!(ScanPacket, host_receive_stamp_ns), 24);
+        assert_eq!(offset_of!(ScanPacket, publish_stamp_ns), 32);
+        assert_eq!(offset_of!(ScanPacket, start_angle_cdeg), 40);
+        assert_eq!(offset_of!(ScanPacket, resolution_cdeg), 42);
+        assert_eq!(offset_of!(ScanPacket, field_of_view_deg), 44);
+        assert_eq!(offset_of!(ScanPacket, value_count), 46);
+        assert_eq!(offset_of!(ScanPacket, interlace), 48);
+        assert_eq!(offset_of!(ScanPacket, unit), 49);
+        assert_eq!(offset_of!(ScanPacket, telegram_status), 50);
+        assert_eq!(offset_of!(ScanPacket, flagged_beams), 52);
+        assert_eq!(offset_of!(ScanPacket, ranges), 60);
+    }
+
+    #[test]
+    fn state_layouts() {
+        assert_eq!(offset_of!(TurntableState, stamp_ns), 8);
+        assert_eq!(offset_of!(TurntableState, pan_deg), 16);
+        assert_eq!(offset_of!(TurntableState, pitch_deg), 24);
+        assert_eq!(offset_of!(TurntableState, flags), 48);
+        assert_eq!(offset_of!(PoseStamped, x_m), 16);
+        assert_eq!(offset_of!(PoseStamped, heading_deg), 40);
+        assert_eq!(offset_of!(PoseStamped, roll_deg), 56);
+        assert_eq!(offset_of!(PoseStamped, flags), 96);
+        assert_eq!(offset_of!(GridTile, origin_m), 32);
+        assert_eq!(offset_of!(GridTile, elevation_steps), 56);
+        assert_eq!(offset_of!(GridTile, obstacle), 56 + 2 * TILE_CELLS * TILE_CELLS);
+        assert_eq!(offset_of!(FlatnessVerdict, worst_gradient_cm), 32);
+        assert_eq!(offset_of!(FlatnessVerdict, state), 42);
+        assert_eq!(offset_of!(Heartbeat, role), 32);
+        assert_eq!(offset_of!(Heartbeat, counters), 64);
+    }
+
+    /// Every type name carries the current wire version, so a version bump
+    /// cannot forget one of them.
+    #[test]
+    fn type_names_carry_the_wire_version() {
+        // SAFETY: type_name() returns the derive's literal.
+        let names = unsafe {
+            [
+                ScanPacket::type_name(),
+                TurntableState::type_name(),
+                PoseStamped::type_name(),
+                GridTile::type_name(),
+                FlatnessVerdict::type_name(),
+                Counter::type_name(),
+                Heartbeat::type_name(),
+                TurntableCommand::type_name(),
+                TurntableReply::type_name(),
+            ]
+        };
+        let mut suffix = [0u8; 8];
+        let v = WIRE_VERSION;
+        // ".v<N>" without alloc (no_std)
+        let digits = if v < 10 {
+            1
+        } else if v < 100 {
+            2
+        } else {
+            3
+        };
+        suffix[0] = b'.';
+        suffix[1] = b'v';
+        let mut x = v;
+        for i in (0..digits).rev() {
+            suffix[2 + i] = b'0' + (x % 10) as u8;
+            x /= 10;
+        }
+        let suffix = core::str::from_utf8(&suffix[..2 + digits]).unwrap();
+        for n in names {
+            assert!(n.starts_with("tilt3d."), "{n}");
+            assert!(n.ends_with(suffix), "{n} does not end in {suffix}");
+        }
+    }
+
+    #[test]
+    fn pod_round_trip_through_bytes() {
+        let mut p = ScanPacket::zeroed();
+        p.seq = 0x0102_0304_0506_0708;
+        p.value_count = 361;
+        p.ranges[360] = 4321;
+        let bytes = bytemuck::bytes_of(&p);
+        assert_eq!(&bytes[0..8], &0x0102_0304_0506_0708u64.to_le_bytes());
+        let back: ScanPacket = *bytemuck::from_bytes(bytes);
+        assert_eq!(back, p);
+    }
+
+    fn packet_361() -> ScanPacket {
+        let mut p = ScanPacket::zeroed();
+        p.value_count = 361;
+        p.interlace = 2;
+        p.field_of_view_deg = 180;
+        p.resolution_cdeg = 50;
+        p.start_angle_cdeg = -9000;
+        p.first_beam_stamp_ns = 1_000_000_000;
+        // last beam = j = 359 (revolution 2, 179.5°): phase 1 + 0.5·(179/180)
+        p.last_beam_stamp_ns = 1_000_000_000 + 19_962_963;
+        p
+    }
+
+    #[test]
+    fn beam_angles_follow_eq1() {
+        let p = packet_361();
+        assert_eq!(p.beam_angle_deg(0), -90.0);
+        assert_eq!(p.beam_angle_deg(180), 0.0);
+        assert_eq!(p.beam_angle_deg(360), 90.0);
+    }
+
+    #[test]
+    fn interlaced_beam_times() {
+        let p = packet_361();
+        // Beam 0 opens revolution 1, beam 1 opens revolution 2 one turn later.
+        assert_eq!(p.beam_stamp_ns(0), p.first_beam_stamp_ns);
+        let t1 = p.beam_stamp_ns(1) - p.first_beam_stamp_ns;
+        assert!((t1 as i64 - LMS_REVOLUTION_NS as i64).abs() < 2_000, "{t1}");
+        // Beam 360 (180°) ends revolution 1: half a turn after beam 0.
+        let t360 = p.beam_stamp_ns(360) - p.first_beam_stamp_ns;
+        assert!((t360 as i64 - (LMS_REVOLUTION_NS / 2) as i64).abs() < 2_000, "{t360}");
+        // The last measured beam is 359, not 360.
+        assert_eq!(p.beam_stamp_ns(359), p.last_beam_stamp_ns);
+        // Times within one revolution increase with the beam angle.
+        assert!(p.beam_stamp_ns(2) > p.beam_stamp_ns(0));
+        assert!(p.beam_stamp_ns(3) > p.beam_stamp_ns(1));
+    }
+
+    #[test]
+    fn single_revolution_scan_is_linear() {
+        let mut p = ScanPacket::zeroed();
+        p.value_count = 181;
+        p.interlace = 1;
+        p.field_of_view_deg = 180;
+        p.first_beam_stamp_ns = 0;
+        p.last_beam_stamp_ns = 6_666_667;
+        assert_eq!(p.beam_stamp_ns(180), 6_666_667);
+        assert!((p.beam_stamp_ns(90) as i64 - 3_333_333).abs() <= 1);
+    }
+
+    #[test]
+    fn names_are_nul_padded_and_read_back() {
+        let n = fixed_name("scanner");
+        assert_eq!(name_str(&n), "scanner");
+        let long = fixed_name("a_name_that_is_much_longer_than_24_bytes");
+        assert_eq!(name_str(&long).len(), NAME_BYTES);
+        let r = TurntableReply::refused("pitch -60 deg is below the limit -50 deg");
+        assert_eq!(r.accepted, 0);
+        assert_eq!(r.reason(), "pitch -60 deg is below the limit -50 deg");
+    }
+
+    #[test]
+    fn no_echo_codes_are_all_at_or_above_the_threshold() {
+        for c in [
+            NO_ECHO_OUT_OF_RANGE,
+            NO_ECHO_CHANNEL_ERROR,
+            NO_ECHO_LOW_SNR,
+            NO_ECHO_OVERFLOW,
+            NO_ECHO_DAZZLE,
+            NO_ECHO_INVALID,
+        ] {
+            assert!(c >= NO_ECHO_MIN);
+        }
+        // 80 m in cm (the largest real range in 13-bit cm mode) stays below.
+        assert!(8182 < NO_ECHO_MIN);
+    }
+}

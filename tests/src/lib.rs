@@ -1,1 +1,123 @@
+//! Helpers for the integration tests: an isolated iceoryx2 group per test,
+//! paths to the workspace's binaries and data, child processes that are
+//! always reaped.
 
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command};
+use std::sync::atomic::{AtomicU32, Ordering};
+
+use tilt3d_config::IpcConfig;
+
+/// An iceoryx2 group of its own: a fresh root path and prefix so that
+/// parallel tests and CI runs never see each other's services or stale
+/// segments. The root directory is removed on drop.
+pub struct TestGroup {
+    pub dir: tempfile::TempDir,
+    pub ipc: IpcConfig,
+}
+
+impl TestGroup {
+    pub fn new(tag: &str) -> Self {
+        static N: AtomicU32 = AtomicU32::new(0);
+        let dir = tempfile::Builder::new().prefix(&format!("tilt3d-{tag}-")).tempdir().expect("tempdir");
+        let n = N.fetch_add(1, Ordering::Relaxed);
+        let nanos =
+            std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.subsec_nanos()).unwrap_or(0);
+        let ipc = IpcConfig {
+            root_path: dir.path().join("iox2"),
+            prefix: format!("t{}_{}_{:x}_", std::process::id(), n, nanos),
+            ..IpcConfig::default()
+        };
+        std::fs::create_dir_all(&ipc.root_path).expect("root path");
+        Self { dir, ipc }
+    }
+
+    /// A robot config file for this group in the temp dir, with `extra`
+    /// TOML appended (sections other than `[ipc]`).
+    pub fn write_config(&self, extra: &str) -> PathBuf {
+        let path = self.dir.path().join("robot.toml");
+        let text = format!(
+            "[ipc]\nroot_path = {:?}\nprefix = {:?}\n\n{extra}\n",
+            self.ipc.root_path.display().to_string(),
+            self.ipc.prefix
+        );
+        std::fs::write(&path, text).expect("write config");
+        path
+    }
+}
+
+/// The workspace root (this crate lives in `<root>/tests`).
+pub fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("workspace root").to_path_buf()
+}
+
+/// `../shared/data` beside the workspace (read in place, never copied).
+pub fn shared_data() -> PathBuf {
+    workspace_root().parent().expect("parent").join("shared").join("data")
+}
+
+/// The directory of the binaries built in the same profile as this test.
+fn bin_dir() -> PathBuf {
+    // <target>/<profile>/deps/<test-binary>
+    let exe = std::env::current_exe().expect("current_exe");
+    exe.parent().and_then(Path::parent).expect("target profile dir").to_path_buf()
+}
+
+/// Path of the workspace binary `name`, built in this test's profile. The
+/// README's test command builds every binary first; a missing one is a
+/// clear failure, not a silent skip.
+pub fn bin(name: &str) -> PathBuf {
+    let p = bin_dir().join(name);
+    assert!(
+        p.exists(),
+        "binary {} is missing: run the README's test command (it builds all binaries first): \
+         cargo build --release --workspace --bins && cargo test --release --workspace",
+        p.display()
+    );
+    p
+}
+
+/// A child process killed and reaped when dropped, so a failing test leaves
+/// nothing running.
+pub struct ChildGuard {
+    pub child: Child,
+    pub name: String,
+}
+
+impl ChildGuard {
+    pub fn spawn(name: &str, cmd: &mut Command) -> Self {
+        let child = cmd.spawn().unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
+        Self { child, name: name.to_string() }
+    }
+
+    pub fn pid(&self) -> i32 {
+        self.child.id() as i32
+    }
+
+    /// Sends `sig` (e.g. libc SIGTERM = 15, SIGKILL = 9).
+    pub fn signal(&self, sig: i32) {
+        // SAFETY-free: kill(2) through the command line keeps this crate free of libc.
+        let _ = Command::new("kill").arg(format!("-{sig}")).arg(self.pid().to_string()).status();
+    }
+
+    /// Waits up to `timeout` for the child to exit; returns its status.
+    pub fn wait_timeout(&mut self, timeout: std::time::Duration) -> Option<std::process::ExitStatus> {
+        let start = std::time::Instant::now();
+        while start.elapsed() < timeout {
+            if let Ok(Some(st)) = self.child.try_wait() {
+                return Some(st);
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        None
+    }
+}
+
+impl Drop for ChildGuard {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}

@@ -62,19 +62,15 @@ impl RobotConfig {
     /// Parses and validates a configuration from TOML text. `origin` names
     /// the source in error messages (usually the file path).
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let cfg: RobotConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            origin: origin.to_string(),
-            message: e.to_string(),
-        })?;
+        let cfg: RobotConfig = toml::from_str(text)
+            .map_err(|e| ConfigError::Parse { origin: origin.to_string(), message: e.to_string() })?;
         cfg.validated(origin)
     }
 
     /// Reads, parses and validates a configuration file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Read {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| ConfigError::Read { path: path.to_path_buf(), message: e.to_string() })?;
         Self::from_toml_str(&text, &path.display().to_string())
     }
 
@@ -156,9 +152,8 @@ mod tests {
 
     #[test]
     fn wrong_type_is_named() {
-        let err = RobotConfig::from_toml_str("[smoothing]\nradius_cells = \"two\"\n", "r.toml")
-            .unwrap_err()
-            .to_string();
+        let err =
+            RobotConfig::from_toml_str("[smoothing]\nradius_cells = \"two\"\n", "r.toml").unwrap_err().to_string();
         assert!(err.contains("radius_cells"), "{err}");
     }
 

@@ -1,0 +1,48 @@
+//! The group's clock: CLOCK_MONOTONIC in nanoseconds. Every `*_stamp_ns` on
+//! the wire comes from here, in every process, so stamps compare directly.
+
+/// Now on CLOCK_MONOTONIC, nanoseconds.
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    debug_assert_eq!(rc, 0);
+    (ts.tv_sec as u64) * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Sleeps until the absolute CLOCK_MONOTONIC time `deadline_ns`. Absolute
+/// sleeps do not drift the way relative ones do (iceoryx2-notes.md §1.8:
+/// `node.wait(40ms)` drifts to 40.3–40.7 ms periods).
+pub fn sleep_until_ns(deadline_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: valid timespec; a null remainder is allowed with TIMER_ABSTIME.
+    // EINTR returns early on purpose: callers check for shutdown between
+    // cycles rather than sleeping through a termination request.
+    unsafe { libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut()) };
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn monotonic_never_goes_back() {
+        let mut last = monotonic_ns();
+        for _ in 0..1000 {
+            let now = monotonic_ns();
+            assert!(now >= last);
+            last = now;
+        }
+    }
+
+    #[test]
+    fn sleep_until_reaches_the_deadline() {
+        let start = monotonic_ns();
+        let deadline = start + 5_000_000;
+        sleep_until_ns(deadline);
+        assert!(monotonic_ns() >= deadline);
+    }
+}
