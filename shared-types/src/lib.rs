@@ -691,6 +691,6 @@ mod tests {
             assert!(c >= NO_ECHO_MIN);
         }
         // 80 m in cm (the largest real range in 13-bit cm mode) stays below.
-        assert!(8182 < NO_ECHO_MIN);
+        const { assert!(8182 < NO_ECHO_MIN) };
     }
 }

@@ -377,7 +377,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Consumer<T> {
     pub fn take_events(&self) -> Wakeup {
         let mut w = Wakeup::default();
         let _ = self.listener.try_wait(|e| match e.id.as_value() {
-            event_id::DATA => w.data += e.count as u64,
+            event_id::DATA => w.data += e.count,
             event_id::PRODUCER_CREATED => w.producer_created = true,
             event_id::PRODUCER_DROPPED => w.producer_dropped = true,
             event_id::PRODUCER_DEAD => w.producer_dead = true,

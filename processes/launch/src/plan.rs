@@ -1,0 +1,272 @@
+//! The launch plan: which world, which robot configuration, where the run
+//! writes, how restarts back off. One TOML file (deploy/sim/launch.toml).
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+use tilt3d_config::{RobotConfig, Validate, Violations, resolve_relative};
+
+/// Restart policy for a process that died.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RestartPolicy {
+    /// First delay before a restart, ms; doubles per consecutive death.
+    pub min_backoff_ms: u64,
+    pub max_backoff_ms: u64,
+    /// A process that ran this long counts as healthy again (backoff resets), s.
+    pub healthy_after_s: f64,
+}
+
+impl Default for RestartPolicy {
+    fn default() -> Self {
+        Self { min_backoff_ms: 200, max_backoff_ms: 5000, healthy_after_s: 10.0 }
+    }
+}
+
+/// The launch file as written.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LaunchFile {
+    /// Scenario file, relative to the launch file.
+    pub scenario: PathBuf,
+    /// Robot configuration the processes get, relative to the launch file.
+    pub robot_config: PathBuf,
+    /// Output root, relative to the launch file; the run writes `<out_dir>/<scenario name>/`.
+    pub out_dir: PathBuf,
+    /// Seconds to keep running after the scenario's duration before shutting down.
+    #[serde(default = "default_extra_time")]
+    pub extra_time_s: f64,
+    /// Give the run its own iceoryx2 root path and prefix (true unless the
+    /// group must be reachable by outside tools at the configured ones).
+    #[serde(default = "default_true")]
+    pub isolate_ipc: bool,
+    /// Period of the status line, ms.
+    #[serde(default = "default_status_ms")]
+    pub status_period_ms: u64,
+    #[serde(default)]
+    pub restart: RestartPolicy,
+}
+
+fn default_extra_time() -> f64 {
+    1.0
+}
+fn default_true() -> bool {
+    true
+}
+fn default_status_ms() -> u64 {
+    1000
+}
+
+/// Why a launch plan cannot run.
+#[derive(Debug, thiserror::Error)]
+pub enum PlanError {
+    #[error("cannot read {path}: {message}")]
+    Read { path: PathBuf, message: String },
+    #[error("invalid launch file {path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("invalid launch file {path}:\n{violations}")]
+    Invalid { path: PathBuf, violations: String },
+    #[error("scenario {path}: {message}")]
+    Scenario { path: PathBuf, message: String },
+    #[error(transparent)]
+    Config(#[from] tilt3d_config::ConfigError),
+}
+
+/// What the launcher needs to know of the scenario (the simulator owns the
+/// full format; these two keys are required by interfaces.md).
+#[derive(Debug, Clone, Deserialize)]
+struct ScenarioHead {
+    name: String,
+    duration_s: f64,
+}
+
+/// A resolved plan: absolute paths, the scenario's name and duration, and
+/// the robot configuration the processes will get.
+#[derive(Debug, Clone)]
+pub struct LaunchPlan {
+    pub scenario_path: PathBuf,
+    pub scenario_name: String,
+    pub duration_s: f64,
+    pub run_dir: PathBuf,
+    pub robot: RobotConfig,
+    pub extra_time_s: f64,
+    pub status_period_ms: u64,
+    pub restart: RestartPolicy,
+}
+
+impl LaunchPlan {
+    /// Reads the launch file; `scenario` overrides its scenario (a path).
+    pub fn load(path: &Path, scenario: Option<&Path>, out_dir: Option<&Path>) -> Result<Self, PlanError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| PlanError::Read { path: path.to_path_buf(), message: e.to_string() })?;
+        let file: LaunchFile =
+            toml::from_str(&text).map_err(|e| PlanError::Parse { path: path.to_path_buf(), message: e.to_string() })?;
+        let mut v = Violations::default();
+        v.range("extra_time_s", file.extra_time_s, 0.0, 600.0);
+        v.range("status_period_ms", file.status_period_ms as f64, 50.0, 60_000.0);
+        v.section("restart", |v| {
+            v.range("min_backoff_ms", file.restart.min_backoff_ms as f64, 1.0, 600_000.0);
+            if file.restart.max_backoff_ms < file.restart.min_backoff_ms {
+                v.push("max_backoff_ms", "must be ≥ min_backoff_ms");
+            }
+            v.positive("healthy_after_s", file.restart.healthy_after_s);
+        });
+        if !v.is_empty() {
+            let msg = match v.into_result("") {
+                Err(tilt3d_config::ConfigError::Invalid { violations, .. }) => violations,
+                _ => String::new(),
+            };
+            return Err(PlanError::Invalid { path: path.to_path_buf(), violations: msg });
+        }
+
+        let scenario_path = match scenario {
+            Some(s) => s.to_path_buf(),
+            None => resolve_relative(Some(path), &file.scenario),
+        };
+        let head_text = std::fs::read_to_string(&scenario_path)
+            .map_err(|e| PlanError::Scenario { path: scenario_path.clone(), message: e.to_string() })?;
+        // Only the two keys the launcher needs; the simulator validates the
+        // rest strictly when it loads the same file.
+        let head: ScenarioHead = toml::from_str::<toml::Value>(&head_text)
+            .map_err(|e| e.to_string())
+            .and_then(|v| {
+                let name = v.get("name").and_then(|x| x.as_str()).ok_or("missing key `name`")?.to_string();
+                let duration_s = v
+                    .get("duration_s")
+                    .and_then(|x| x.as_float().or_else(|| x.as_integer().map(|i| i as f64)))
+                    .ok_or("missing key `duration_s`")?;
+                Ok(ScenarioHead { name, duration_s })
+            })
+            .map_err(|message: String| PlanError::Scenario { path: scenario_path.clone(), message })?;
+        if !(head.duration_s.is_finite() && head.duration_s > 0.0) {
+            return Err(PlanError::Scenario {
+                path: scenario_path,
+                message: format!("duration_s = {} must be > 0", head.duration_s),
+            });
+        }
+
+        let robot_path = resolve_relative(Some(path), &file.robot_config);
+        let robot = RobotConfig::load(&robot_path)?;
+        let out_root = match out_dir {
+            Some(o) => o.to_path_buf(),
+            None => resolve_relative(Some(path), &file.out_dir),
+        };
+        let run_dir = out_root.join(&head.name);
+        let mut plan = LaunchPlan {
+            scenario_path,
+            scenario_name: head.name,
+            duration_s: head.duration_s,
+            run_dir,
+            robot,
+            extra_time_s: file.extra_time_s,
+            status_period_ms: file.status_period_ms,
+            restart: file.restart,
+        };
+        plan.bind_to_run_dir(file.isolate_ipc);
+        Ok(plan)
+    }
+
+    /// Points every path of the robot configuration into the run directory:
+    /// the simulator's device links, the map export, the checkpoint, and
+    /// (when isolated) the iceoryx2 root and prefix.
+    fn bind_to_run_dir(&mut self, isolate_ipc: bool) {
+        let dev = self.run_dir.join("dev");
+        self.robot.scanner.device = dev.join("lms291");
+        self.robot.turntable.device = dev.join("turntable");
+        self.robot.pose.device = dev.join("base");
+        self.robot.mapper.export_dir = self.run_dir.join("map");
+        self.robot.mapper.checkpoint_path = self.run_dir.join("mapper.ckpt");
+        if isolate_ipc {
+            self.robot.ipc.root_path = self.run_dir.join("iox2");
+            self.robot.ipc.prefix = format!("tilt3d_{}_", std::process::id());
+        }
+    }
+
+    /// The device directory the simulator creates its links in.
+    pub fn device_dir(&self) -> PathBuf {
+        self.run_dir.join("dev")
+    }
+
+    /// Where the generated robot configuration is written for the processes.
+    pub fn robot_config_path(&self) -> PathBuf {
+        self.run_dir.join("robot.toml")
+    }
+
+    /// Validates the bound configuration once more (paths changed).
+    pub fn check(&self) -> Result<(), PlanError> {
+        let mut v = Violations::default();
+        self.robot.validate(&mut v);
+        v.into_result(&self.robot_config_path().display().to_string())?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    }
+
+    #[test]
+    fn plan_binds_devices_and_outputs_into_the_run_dir() {
+        let d = tempfile::tempdir().unwrap();
+        write(d.path(), "world.toml", "name = \"w1\"\nduration_s = 3.5\n");
+        write(d.path(), "robot.toml", "[scanner]\nbaud = 38400\n");
+        let lf = write(
+            d.path(),
+            "launch.toml",
+            "scenario = \"world.toml\"\nrobot_config = \"robot.toml\"\nout_dir = \"out\"\n",
+        );
+        let plan = LaunchPlan::load(&lf, None, None).unwrap();
+        assert_eq!(plan.scenario_name, "w1");
+        assert_eq!(plan.duration_s, 3.5);
+        assert_eq!(plan.run_dir, d.path().join("out").join("w1"));
+        assert_eq!(plan.robot.scanner.baud, 38400, "the robot file's settings survive");
+        assert_eq!(plan.robot.scanner.device, plan.run_dir.join("dev/lms291"));
+        assert_eq!(plan.robot.mapper.export_dir, plan.run_dir.join("map"));
+        assert!(plan.robot.ipc.root_path.starts_with(&plan.run_dir));
+        plan.check().unwrap();
+    }
+
+    #[test]
+    fn unknown_launch_key_is_named() {
+        let d = tempfile::tempdir().unwrap();
+        let lf = write(
+            d.path(),
+            "launch.toml",
+            "scenario = \"w.toml\"\nrobot_config = \"r.toml\"\nout_dir = \"o\"\nrestrat = 1\n",
+        );
+        let err = LaunchPlan::load(&lf, None, None).unwrap_err().to_string();
+        assert!(err.contains("restrat"), "{err}");
+    }
+
+    #[test]
+    fn scenario_without_duration_is_refused() {
+        let d = tempfile::tempdir().unwrap();
+        write(d.path(), "world.toml", "name = \"w1\"\n");
+        write(d.path(), "robot.toml", "");
+        let lf = write(
+            d.path(),
+            "launch.toml",
+            "scenario = \"world.toml\"\nrobot_config = \"robot.toml\"\nout_dir = \"o\"\n",
+        );
+        let err = LaunchPlan::load(&lf, None, None).unwrap_err().to_string();
+        assert!(err.contains("duration_s") && err.contains("world.toml"), "{err}");
+    }
+
+    #[test]
+    fn bad_backoff_is_named() {
+        let d = tempfile::tempdir().unwrap();
+        let lf = write(
+            d.path(),
+            "launch.toml",
+            "scenario = \"w.toml\"\nrobot_config = \"r.toml\"\nout_dir = \"o\"\n[restart]\nmin_backoff_ms = 500\nmax_backoff_ms = 100\n",
+        );
+        let err = LaunchPlan::load(&lf, None, None).unwrap_err().to_string();
+        assert!(err.contains("restart.max_backoff_ms"), "{err}");
+    }
+}

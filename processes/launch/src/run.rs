@@ -1,0 +1,245 @@
+//! One launched run: simulator + process group, status, orderly stop,
+//! picture and summary.
+
+use std::ffi::OsString;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use tilt3d_common::ipc::Ipc;
+
+use crate::plan::LaunchPlan;
+use crate::status::GroupStatus;
+use crate::supervisor::{ProcessSpec, Supervisor, SupervisorEvent};
+
+/// The robot processes, in start order (producers first, so the mapper
+/// finds their history when it attaches).
+pub const ROBOT_PROCESSES: [&str; 4] = ["turntable", "pose", "scanner", "mapper"];
+
+/// Stop order: the data producers first, so the mapper has everything when
+/// it flushes its last scan and writes the export; the simulator last.
+const STOP_ORDER: [&str; 5] = ["scanner", "turntable", "pose", "mapper", "sim"];
+
+/// Where the workspace binaries are: beside this executable.
+pub fn sibling_binary(name: &str) -> PathBuf {
+    std::env::current_exe()
+        .ok()
+        .and_then(|p| p.parent().map(Path::to_path_buf))
+        .unwrap_or_else(|| PathBuf::from("."))
+        .join(name)
+}
+
+/// What a run produced.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct RunSummary {
+    pub scenario: String,
+    pub scenario_file: String,
+    pub run_dir: String,
+    pub wall_time_s: f64,
+    pub interrupted: bool,
+    pub restarts: std::collections::BTreeMap<String, u32>,
+    pub scanner: std::collections::BTreeMap<String, u64>,
+    pub mapper: std::collections::BTreeMap<String, u64>,
+    pub verdicts_received: u64,
+    pub map_export: String,
+    pub map_png: Option<String>,
+    /// The mapper's own end-of-run statistics (latency percentiles, counts).
+    pub mapper_stats: Option<serde_json::Value>,
+}
+
+fn wait_for_links(links: &[PathBuf], timeout: Duration, sup: &mut Supervisor) -> Result<()> {
+    let start = Instant::now();
+    while start.elapsed() < timeout {
+        if links.iter().all(|l| l.exists()) {
+            return Ok(());
+        }
+        for e in sup.poll() {
+            if let SupervisorEvent::Exited { name, status, .. } = e {
+                bail!("{name} exited ({status}) before its devices appeared; see its log above");
+            }
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let missing: Vec<String> = links.iter().filter(|l| !l.exists()).map(|l| l.display().to_string()).collect();
+    bail!("the simulator's devices did not appear within {} s: {}", timeout.as_secs(), missing.join(", "))
+}
+
+fn report(e: &SupervisorEvent) {
+    match e {
+        SupervisorEvent::Started { name, pid } => tracing::info!(process = %name, pid, "started"),
+        SupervisorEvent::Exited { name, status, restart_in_ms: Some(ms) } => {
+            tracing::warn!(process = %name, %status, restart_in_ms = ms, "process died; restarting")
+        }
+        SupervisorEvent::Exited { name, status, restart_in_ms: None } => {
+            tracing::info!(process = %name, %status, "stopped")
+        }
+        SupervisorEvent::StartFailed { name, error } => tracing::error!(process = %name, %error, "cannot start"),
+    }
+}
+
+/// Runs the plan to the end of its scenario (or Ctrl-C).
+pub fn run(plan: &LaunchPlan) -> Result<RunSummary> {
+    plan.check()?;
+    let started = Instant::now();
+    // A rerun starts from a clean map, devices and iceoryx2 root.
+    for sub in ["map", "dev", "iox2", "logs"] {
+        let _ = std::fs::remove_dir_all(plan.run_dir.join(sub));
+    }
+    let _ = std::fs::remove_file(&plan.robot.mapper.checkpoint_path);
+    std::fs::create_dir_all(plan.device_dir()).with_context(|| format!("creating {}", plan.device_dir().display()))?;
+    std::fs::create_dir_all(plan.run_dir.join("logs"))?;
+    std::fs::create_dir_all(&plan.robot.ipc.root_path)?;
+    let cfg_path = plan.robot_config_path();
+    std::fs::write(&cfg_path, plan.robot.to_toml()).with_context(|| format!("writing {}", cfg_path.display()))?;
+
+    let ipc = Ipc::new("launcher", &plan.robot.ipc)?;
+    let mut status = GroupStatus::new(&ipc)?;
+    let mut sup = Supervisor::new(plan.restart, &plan.run_dir.join("logs"));
+
+    let dev = plan.device_dir();
+    let links = [dev.join("lms291"), dev.join("turntable"), dev.join("base")];
+    let sim_args: Vec<OsString> = vec![
+        "online".into(),
+        plan.scenario_path.clone().into(),
+        "--lms-link".into(),
+        links[0].clone().into(),
+        "--turntable-link".into(),
+        links[1].clone().into(),
+        "--base-link".into(),
+        links[2].clone().into(),
+    ];
+    report(&sup.add(ProcessSpec {
+        name: "sim".into(),
+        program: sibling_binary("tilt3d-sim"),
+        args: sim_args,
+        restart: false,
+    }));
+    wait_for_links(&links, Duration::from_secs(10), &mut sup)?;
+
+    for name in ROBOT_PROCESSES {
+        let mut args: Vec<OsString> = vec!["--config".into(), cfg_path.clone().into()];
+        if name == "turntable" {
+            // The scenario's [[turntable]] program drives the table.
+            args.push("--program".into());
+            args.push(plan.scenario_path.clone().into());
+        }
+        report(&sup.add(ProcessSpec {
+            name: name.into(),
+            program: sibling_binary(&format!("tilt3d-{name}")),
+            args,
+            restart: true,
+        }));
+    }
+
+    let run_for = Duration::from_secs_f64(plan.duration_s + plan.extra_time_s);
+    let period = Duration::from_millis(plan.status_period_ms);
+    let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let mut interrupted = false;
+    let mut total_restarts = 0u32;
+    while started.elapsed() < run_for {
+        // Sleeps one status period; returns early on SIGINT/SIGTERM.
+        if ipc.node().wait(period).is_err() {
+            interrupted = true;
+            tracing::info!("interrupted: stopping the group");
+            break;
+        }
+        for e in sup.poll() {
+            report(&e);
+            if let SupervisorEvent::Exited { name, restart_in_ms: None, .. } = &e
+                && name == "sim"
+            {
+                tracing::error!("the simulator stopped: ending the run");
+                interrupted = true;
+            }
+            if matches!(e, SupervisorEvent::Started { .. }) {
+                total_restarts += 1;
+            }
+        }
+        if interrupted {
+            break;
+        }
+        status.update();
+        let line = status.line(started.elapsed().as_secs_f64(), total_restarts);
+        let mut err = std::io::stderr().lock();
+        if tty {
+            let _ = write!(err, "\r\x1b[2K{line}");
+        } else {
+            let _ = writeln!(err, "{line}");
+        }
+    }
+    status.update();
+    eprintln!();
+    for e in sup.shutdown(&STOP_ORDER, Duration::from_secs(10)) {
+        report(&e);
+    }
+
+    let export = plan.robot.mapper.export_dir.clone();
+    let png = plan.run_dir.join("map.png");
+    let rendered = render(&export, &png, &plan.scenario_name);
+    let mapper_stats = std::fs::read_to_string(export.join("mapper_stats.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
+    let counters = |role: &str| -> std::collections::BTreeMap<String, u64> {
+        let mut m = std::collections::BTreeMap::new();
+        for name in [
+            "scans",
+            "crc_errors",
+            "timeouts",
+            "reconnects",
+            "cells",
+            "obstacle_cells",
+            "latency_p50_us",
+            "latency_p99_us",
+            "dropped_state",
+            "overruns",
+        ] {
+            if let Some(v) = status.counter(role, name) {
+                m.insert(name.to_string(), v);
+            }
+        }
+        m
+    };
+    let summary = RunSummary {
+        scenario: plan.scenario_name.clone(),
+        scenario_file: plan.scenario_path.display().to_string(),
+        run_dir: plan.run_dir.display().to_string(),
+        wall_time_s: started.elapsed().as_secs_f64(),
+        interrupted,
+        restarts: sup.restarts().into_iter().collect(),
+        scanner: counters("scanner"),
+        mapper: counters("mapper"),
+        verdicts_received: status.verdicts_seen(),
+        map_export: export.display().to_string(),
+        map_png: rendered.then(|| png.display().to_string()),
+        mapper_stats,
+    };
+    let summary_path = plan.run_dir.join("summary.json");
+    std::fs::write(&summary_path, serde_json::to_string_pretty(&summary)?)?;
+    Ok(summary)
+}
+
+fn render(export: &Path, png: &Path, title: &str) -> bool {
+    if !export.join("meta.json").exists() {
+        tracing::error!(export = %export.display(), "the mapper wrote no map export; no picture");
+        return false;
+    }
+    let status = std::process::Command::new(sibling_binary("tilt3d-render"))
+        .arg(export)
+        .arg("--out")
+        .arg(png)
+        .arg("--title")
+        .arg(title)
+        .status();
+    match status {
+        Ok(s) if s.success() => true,
+        Ok(s) => {
+            tracing::error!(%s, "tilt3d-render failed");
+            false
+        }
+        Err(e) => {
+            tracing::error!(error = %e, "cannot run tilt3d-render");
+            false
+        }
+    }
+}
