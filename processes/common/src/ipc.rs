@@ -78,10 +78,12 @@ impl Qos {
         match service {
             // ≥ 1 s of scans stay queued for a restarted mapper (issue 6).
             services::SCAN => Qos { history: ipc.scan_history, buffer: ipc.scan_history, ..base },
-            // The mapper drains these once per scan (40 ms): 8 turntable and
-            // 4 pose samples per cycle; the queues hold several cycles.
-            services::TURNTABLE_STATE => Qos { history: 16, buffer: 64, ..base },
-            services::POSE => Qos { history: 8, buffer: 32, ..base },
+            // The mapper drains these once per scan (40 ms: 8 turntable and 4
+            // pose samples). History and queues cover the scan history window
+            // (≥ 1 s) so that a restarted mapper can still place every scan it
+            // missed: per 40 ms scan, 8 states at 200 Hz and 4 poses at 100 Hz.
+            services::TURNTABLE_STATE => Qos { history: 8 * ipc.scan_history, buffer: 8 * ipc.scan_history, ..base },
+            services::POSE => Qos { history: 4 * ipc.scan_history, buffer: 4 * ipc.scan_history, ..base },
             services::MAP_TILE => Qos { history: 1, buffer: 2, ..base },
             services::FLATNESS => Qos { history: 1, buffer: 8, ..base },
             services::HEARTBEAT => Qos { history: 8, buffer: 32, max_publishers: 24, max_subscribers: 8, ..base },

@@ -18,6 +18,8 @@ pub mod heartbeat;
 pub mod ipc;
 pub mod logging;
 pub mod realtime;
+pub mod signals;
+pub mod stats;
 
 pub use tilt3d_config as config;
 pub use tilt3d_config::RobotConfig;

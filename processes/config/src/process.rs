@@ -46,7 +46,7 @@ impl Validate for IpcConfig {
             v.push("prefix", format!("{:?} must be non-empty ASCII letters, digits, '_' or '-'", self.prefix));
         }
         v.range("deadline_ms", self.deadline_ms as f64, 10.0, 10_000.0);
-        v.range("scan_history", self.scan_history as f64, 25.0, 1000.0);
+        v.range("scan_history", self.scan_history as f64, 25.0, 250.0);
         v.range("heartbeat_ms", self.heartbeat_ms as f64, 10.0, 60_000.0);
     }
 }
