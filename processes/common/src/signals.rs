@@ -21,3 +21,23 @@ pub fn install_usr1() {
 pub fn take_usr1() -> bool {
     USR1.swap(false, Ordering::SeqCst)
 }
+
+static TERM: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_term(_: libc::c_int) {
+    TERM.store(true, Ordering::SeqCst);
+}
+
+/// For processes without an iceoryx2 node (the simulator): SIGINT and
+/// SIGTERM set a flag that [`termination_requested`] reads.
+pub fn install_termination() {
+    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
+    unsafe {
+        libc::signal(libc::SIGINT, on_term as *const () as libc::sighandler_t);
+        libc::signal(libc::SIGTERM, on_term as *const () as libc::sighandler_t);
+    }
+}
+
+pub fn termination_requested() -> bool {
+    TERM.load(Ordering::SeqCst)
+}

@@ -69,11 +69,30 @@ pub struct GridConfig {
     /// Points below / above these heights (world z) are outside the map, metres.
     pub min_height_m: f64,
     pub max_height_m: f64,
+    /// A cell's height is a running mean of consistent observations; an
+    /// observation farther than this from the estimate replaces it (the
+    /// scene changed: an object arrived or left), metres. Default = the
+    /// flatness threshold, so a change that would itself be an obstacle-grade
+    /// step is taken at once, and floor re-observed after a moving obstacle
+    /// left frees the cell on the next scan.
+    pub replace_threshold_m: f64,
+    /// Cap of the running mean's observation count (older observations decay
+    /// with weight 1/cap per new one).
+    pub max_averaged_observations: u32,
 }
 
 impl Default for GridConfig {
     fn default() -> Self {
-        Self { cell_m: 0.03, height_step_m: 0.02, chunk_cells: 64, max_range_m: 8.0, min_height_m: -2.0, max_height_m: 3.0 }
+        Self {
+            cell_m: 0.03,
+            height_step_m: 0.02,
+            chunk_cells: 64,
+            max_range_m: 8.0,
+            min_height_m: -2.0,
+            max_height_m: 3.0,
+            replace_threshold_m: 0.04,
+            max_averaged_observations: 8,
+        }
     }
 }
 
@@ -82,9 +101,15 @@ impl Validate for GridConfig {
         v.range("cell_m", self.cell_m, 0.005, 1.0);
         v.range("height_step_m", self.height_step_m, 0.001, 0.5);
         v.range("chunk_cells", f64::from(self.chunk_cells), 8.0, 1024.0);
+        if !self.chunk_cells.is_power_of_two() {
+            // Chunk coordinates are floor(m / side) by arithmetic shift.
+            v.push("chunk_cells", format!("{} must be a power of two", self.chunk_cells));
+        }
         v.range("max_range_m", self.max_range_m, 0.1, 80.0);
         v.range("min_height_m", self.min_height_m, -100.0, 0.0);
         v.range("max_height_m", self.max_height_m, 0.0, 100.0);
+        v.range("replace_threshold_m", self.replace_threshold_m, 0.001, 10.0);
+        v.range("max_averaged_observations", f64::from(self.max_averaged_observations), 1.0, 255.0);
     }
 }
 
@@ -111,11 +136,32 @@ pub struct SmoothingConfig {
     /// Minimum known cells in the neighbourhood to fill a hole.
     pub min_known_for_fill: u32,
     pub blind_area: BlindAreaPolicy,
+    /// Height changes below this are not propagated, metres: a cell height
+    /// that moved by less than ε since it last fed its median windows, or a
+    /// median that moved by less than ε since it last fed the Gaussian sums,
+    /// is left as it was. Every smoothed height stays within 2ε of the exact
+    /// Eq. 12 value, and re-observing unchanged ground costs almost nothing.
+    /// 0 = exact.
+    pub propagate_epsilon_m: f64,
 }
 
 impl Default for SmoothingConfig {
+    /// k = 3: the gradient (Eq. 13) is taken on the smoothed heights, and a
+    /// straight step of height h between fully known cells comes out of the
+    /// Gaussian as h / (1 + 2e^(−k) + 2e^(−4k)) between the two cells next to
+    /// it: 0.91 h at k = 3 (a 5 cm step stays a 4.55 cm gradient, above the
+    /// 4 cm threshold; 3 cm becomes 2.7 cm), but only 0.79 h at k = 2 and
+    /// 0.40 h at k = 0.5, which would hide every 5 cm obstacle (system.md §9).
+    /// Noise is the median's job; the Gaussian's main job here is hole filling.
     fn default() -> Self {
-        Self { radius_cells: 2, k: 0.5, median_radius_cells: 1, min_known_for_fill: 2, blind_area: BlindAreaPolicy::Interpolate }
+        Self {
+            radius_cells: 2,
+            k: 3.0,
+            median_radius_cells: 1,
+            min_known_for_fill: 2,
+            blind_area: BlindAreaPolicy::Interpolate,
+            propagate_epsilon_m: 0.001,
+        }
     }
 }
 
@@ -125,6 +171,7 @@ impl Validate for SmoothingConfig {
         v.positive("k", self.k);
         v.range("median_radius_cells", f64::from(self.median_radius_cells), 0.0, 4.0);
         v.range("min_known_for_fill", f64::from(self.min_known_for_fill), 1.0, 81.0);
+        v.range("propagate_epsilon_m", self.propagate_epsilon_m, 0.0, 0.005);
     }
 }
 
@@ -197,6 +244,10 @@ pub struct MapperConfig {
     /// Per-cycle processing budget, ms; over it the mapper degrades (skips
     /// far-cell smoothing, never the front strip).
     pub cycle_budget_ms: f64,
+    /// In degraded mode, touched cells farther than this from the robot get
+    /// their heights but their smoothing/gradient is deferred to a backlog
+    /// worked off when the load drops, metres. Must cover the front strip.
+    pub degraded_near_radius_m: f64,
 }
 
 impl Default for MapperConfig {
@@ -207,6 +258,7 @@ impl Default for MapperConfig {
             export_dir: PathBuf::from("tilt3d-map"),
             max_state_age_ms: 50.0,
             cycle_budget_ms: 20.0,
+            degraded_near_radius_m: 2.5,
         }
     }
 }
@@ -216,5 +268,45 @@ impl Validate for MapperConfig {
         v.range("checkpoint_period_s", self.checkpoint_period_s, 0.1, 3600.0);
         v.range("max_state_age_ms", self.max_state_age_ms, 1.0, 1000.0);
         v.range("cycle_budget_ms", self.cycle_budget_ms, 1.0, 1000.0);
+        v.range("degraded_near_radius_m", self.degraded_near_radius_m, 0.5, 100.0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn grid_chunk_side_must_be_a_power_of_two() {
+        let mut v = Violations::default();
+        GridConfig { chunk_cells: 48, ..GridConfig::default() }.validate(&mut v);
+        let err = v.into_result("t").unwrap_err().to_string();
+        assert!(err.contains("chunk_cells") && err.contains("power of two"), "{err}");
+        let mut v = Violations::default();
+        GridConfig::default().validate(&mut v);
+        assert!(v.is_empty());
+    }
+
+    #[test]
+    fn smoothing_default_keeps_a_5cm_step_above_the_4cm_threshold() {
+        // Eq. 12 across a straight step between known cells: the two cells
+        // next to the step differ by h / (1 + 2e^-k + 2e^-4k).
+        let s = SmoothingConfig::default();
+        let f = FlatnessConfig::default();
+        let k = s.k;
+        let keep = 1.0 / (1.0 + 2.0 * (-k).exp() + 2.0 * (-4.0 * k).exp());
+        assert!(5.0 * keep > f.threshold_cm, "{}", 5.0 * keep);
+        assert!(3.0 * keep < f.threshold_cm, "{}", 3.0 * keep);
+    }
+
+    #[test]
+    fn new_grid_and_mapper_keys_are_validated() {
+        let mut v = Violations::default();
+        GridConfig { replace_threshold_m: 0.0, max_averaged_observations: 0, ..GridConfig::default() }.validate(&mut v);
+        let err = v.into_result("t").unwrap_err().to_string();
+        assert!(err.contains("replace_threshold_m") && err.contains("max_averaged_observations"), "{err}");
+        let mut v = Violations::default();
+        MapperConfig { degraded_near_radius_m: 0.1, ..MapperConfig::default() }.validate(&mut v);
+        assert!(!v.is_empty());
     }
 }

@@ -103,11 +103,25 @@ pub struct PoseConfig {
     pub odometry_sigma_rel: f64,
     /// Gyro drift used for the heading σ, deg/s.
     pub gyro_drift_dps: f64,
+    /// Dead-reckoning state file (the last pose and the base readings it
+    /// came from), rewritten atomically every `state_period_ms` so that a
+    /// restarted process continues the pose instead of starting over;
+    /// relative to the config file.
+    pub state_path: PathBuf,
+    /// How often the state file is rewritten, ms.
+    pub state_period_ms: u64,
 }
 
 impl Default for PoseConfig {
     fn default() -> Self {
-        Self { device: PathBuf::from("/dev/ttyUSB2"), rate_hz: 100.0, odometry_sigma_rel: 0.01, gyro_drift_dps: 0.01 }
+        Self {
+            device: PathBuf::from("/dev/ttyUSB2"),
+            rate_hz: 100.0,
+            odometry_sigma_rel: 0.01,
+            gyro_drift_dps: 0.01,
+            state_path: PathBuf::from("tilt3d-pose.state"),
+            state_period_ms: 100,
+        }
     }
 }
 
@@ -116,5 +130,36 @@ impl Validate for PoseConfig {
         v.range("rate_hz", self.rate_hz, 100.0, 2000.0);
         v.range("odometry_sigma_rel", self.odometry_sigma_rel, 0.0, 1.0);
         v.range("gyro_drift_dps", self.gyro_drift_dps, 0.0, 10.0);
+        if self.state_path.as_os_str().is_empty() || self.state_path.file_name().is_none() {
+            v.push("state_path", format!("{:?} must name a file", self.state_path.display().to_string()));
+        }
+        // Below 10 ms the writes cost more than the poses they save; above
+        // 1 s a restart replays more than the 1 s the process group allows.
+        v.range("state_period_ms", self.state_period_ms as f64, 10.0, 1000.0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pose_violations(c: &PoseConfig) -> Vec<String> {
+        let mut v = Violations::default();
+        v.section("pose", |v| c.validate(v));
+        match v.into_result("test") {
+            Ok(()) => Vec::new(),
+            Err(e) => e.to_string().lines().map(str::to_string).collect(),
+        }
+    }
+
+    #[test]
+    fn pose_state_file_keys_are_checked() {
+        assert!(pose_violations(&PoseConfig::default()).is_empty());
+        let bad = PoseConfig { state_path: PathBuf::from(""), state_period_ms: 5, ..PoseConfig::default() };
+        let text = pose_violations(&bad).join("\n");
+        assert!(text.contains("pose.state_path"), "{text}");
+        assert!(text.contains("pose.state_period_ms"), "{text}");
+        let dir = PoseConfig { state_path: PathBuf::from("/var/lib/tilt3d/.."), ..PoseConfig::default() };
+        assert!(pose_violations(&dir).join("\n").contains("pose.state_path"));
     }
 }

@@ -52,6 +52,10 @@ pub struct ScannerConfig {
     /// Fixed delay inside the scanner between the last beam and the first
     /// byte on the wire, µs (timestamp model).
     pub response_latency_us: u32,
+    /// Silence inside a telegram after which it counts as cut short, ms
+    /// (sicktoolbox: 35 ms; lms2xx-protocol.md §2). 20 byte times at the
+    /// line rate are added.
+    pub inter_byte_timeout_ms: u32,
 }
 
 impl Default for ScannerConfig {
@@ -70,6 +74,7 @@ impl Default for ScannerConfig {
             reconnect_min_ms: 50,
             reconnect_max_ms: 2000,
             response_latency_us: 0,
+            inter_byte_timeout_ms: 35,
         }
     }
 }
@@ -89,11 +94,39 @@ impl Validate for ScannerConfig {
         v.range("reply_timeout_ms", f64::from(self.reply_timeout_ms), 50.0, 30_000.0);
         v.range("retries", f64::from(self.retries), 1.0, 10.0);
         v.range("reconnect_min_ms", f64::from(self.reconnect_min_ms), 1.0, 60_000.0);
+        v.range("inter_byte_timeout_ms", f64::from(self.inter_byte_timeout_ms), 5.0, 5000.0);
         if self.reconnect_max_ms < self.reconnect_min_ms {
             v.push("reconnect_max_ms", "must be ≥ reconnect_min_ms");
         }
         if self.device.as_os_str().is_empty() {
             v.push("device", "must name a serial device");
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn violations(c: &ScannerConfig) -> String {
+        let mut v = Violations::default();
+        v.section("scanner", |v| c.validate(v));
+        v.into_result("t").map(|_| String::new()).unwrap_or_else(|e| e.to_string())
+    }
+
+    #[test]
+    fn defaults_follow_the_protocol() {
+        let c = ScannerConfig::default();
+        assert_eq!((c.baud, c.field_of_view_deg, c.resolution_deg, c.cycle_ms), (500_000, 180, 0.5, 40));
+        assert_eq!(c.inter_byte_timeout_ms, 35);
+        assert_eq!(violations(&c), "");
+    }
+
+    #[test]
+    fn bad_values_name_their_key() {
+        let c = ScannerConfig { inter_byte_timeout_ms: 1, resolution_deg: 0.25, ..ScannerConfig::default() };
+        let e = violations(&c);
+        assert!(e.contains("scanner.inter_byte_timeout_ms"), "{e}");
+        assert!(e.contains("scanner.resolution_deg"), "{e}");
     }
 }

@@ -20,6 +20,9 @@ pub struct TurntableLimits {
     pub accel_dps2: f64,
     /// Table motion per motor pulse: 1.8°/step, 10× microstepping, gear 180.
     pub deg_per_pulse: f64,
+    /// Gear play between motor and table, degrees (system.md §2: the 0.01°
+    /// repeatability is backlash). The controller's angle bookkeeping models it.
+    pub backlash_deg: f64,
 }
 
 impl Default for TurntableLimits {
@@ -33,6 +36,7 @@ impl Default for TurntableLimits {
             pitch_max_speed_dps: 8.0,
             accel_dps2: 80.0,
             deg_per_pulse: 0.001,
+            backlash_deg: 0.01,
         }
     }
 }
@@ -76,9 +80,7 @@ pub enum TurntableSegment {
 impl TurntableSegment {
     pub fn duration_s(&self) -> f64 {
         match *self {
-            Self::Hold { duration_s, .. } | Self::Nod { duration_s, .. } | Self::Sweep { duration_s, .. } => {
-                duration_s
-            }
+            Self::Hold { duration_s, .. } | Self::Nod { duration_s, .. } | Self::Sweep { duration_s, .. } => duration_s,
         }
     }
 
@@ -90,7 +92,9 @@ impl TurntableSegment {
             Self::Nod { speed_dps, .. } => {
                 speed_dps.unwrap_or(limits.pitch_max_speed_dps).min(limits.pitch_max_speed_dps)
             }
-            Self::Sweep { speed_dps, .. } => speed_dps.unwrap_or(limits.pan_max_speed_dps).min(limits.pan_max_speed_dps),
+            Self::Sweep { speed_dps, .. } => {
+                speed_dps.unwrap_or(limits.pan_max_speed_dps).min(limits.pan_max_speed_dps)
+            }
         }
     }
 
@@ -147,8 +151,16 @@ impl TurntableSegment {
 pub struct TurntableConfig {
     /// Serial device of the motion controller.
     pub device: PathBuf,
-    /// `TurntableState` publication rate, Hz (≥ 200).
+    /// Baud rate of the motion controller link.
+    pub baud: u32,
+    /// Controller tick and `TurntableState` publication rate, Hz (≥ 200).
     pub state_rate_hz: f64,
+    /// How long to wait for one acknowledgement, ms.
+    pub ack_timeout_ms: u64,
+    /// Silence after which the controller counts as lost (DEVICE_LOST), ms.
+    pub lost_after_ms: u64,
+    /// How often a lost controller's port is opened again, ms.
+    pub reconnect_ms: u64,
     pub limits: TurntableLimits,
     /// The program run at start (scanner pitched to −45°, looking ahead).
     pub program: Vec<TurntableSegment>,
@@ -158,7 +170,11 @@ impl Default for TurntableConfig {
     fn default() -> Self {
         Self {
             device: PathBuf::from("/dev/ttyUSB1"),
+            baud: 230_400,
             state_rate_hz: 200.0,
+            ack_timeout_ms: 20,
+            lost_after_ms: 200,
+            reconnect_ms: 500,
             limits: TurntableLimits::default(),
             program: vec![TurntableSegment::Hold { pan_deg: 0.0, pitch_deg: -45.0, duration_s: 1.0 }],
         }
@@ -168,6 +184,10 @@ impl Default for TurntableConfig {
 impl Validate for TurntableConfig {
     fn validate(&self, v: &mut Violations) {
         v.range("state_rate_hz", self.state_rate_hz, 200.0, 2000.0);
+        v.one_of("baud", self.baud, &[9_600, 19_200, 38_400, 57_600, 115_200, 230_400, 460_800, 500_000, 921_600]);
+        v.range("ack_timeout_ms", self.ack_timeout_ms as f64, 1.0, 1000.0);
+        v.range("lost_after_ms", self.lost_after_ms as f64, self.ack_timeout_ms as f64, 60_000.0);
+        v.range("reconnect_ms", self.reconnect_ms as f64, 10.0, 60_000.0);
         let l = &self.limits;
         v.section("limits", |v| {
             v.range("pan_min_deg", l.pan_min_deg, -150.0, 150.0);
@@ -178,6 +198,13 @@ impl Validate for TurntableConfig {
             v.range("pitch_max_speed_dps", l.pitch_max_speed_dps, 0.001, 8.0);
             v.positive("accel_dps2", l.accel_dps2);
             v.positive("deg_per_pulse", l.deg_per_pulse);
+            v.range("backlash_deg", l.backlash_deg, 0.0, 1.0);
+            if l.pan_min_deg >= l.pan_max_deg {
+                v.push("pan_min_deg", "must be < pan_max_deg");
+            }
+            if l.pitch_min_deg >= l.pitch_max_deg {
+                v.push("pitch_min_deg", "must be < pitch_max_deg");
+            }
         });
         if self.program.is_empty() {
             v.push("program", "needs at least one segment");
@@ -185,5 +212,67 @@ impl Validate for TurntableConfig {
         for (i, seg) in self.program.iter().enumerate() {
             v.section(&format!("program[{i}]"), |v| seg.check(l, v));
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn violations(c: &TurntableConfig) -> String {
+        let mut v = Violations::default();
+        c.validate(&mut v);
+        v.into_result("t").err().map(|e| e.to_string()).unwrap_or_default()
+    }
+
+    #[test]
+    fn defaults_are_system_md() {
+        let c = TurntableConfig::default();
+        assert_eq!(violations(&c), "");
+        assert_eq!(c.limits.deg_per_pulse, 0.001);
+        assert_eq!(c.limits.backlash_deg, 0.01);
+        assert_eq!((c.limits.pan_min_deg, c.limits.pan_max_deg), (-150.0, 150.0));
+        assert_eq!((c.limits.pitch_min_deg, c.limits.pitch_max_deg), (-50.0, 15.0));
+    }
+
+    #[test]
+    fn bad_values_name_their_keys() {
+        let mut c = TurntableConfig { baud: 12_345, ..Default::default() };
+        c.limits.backlash_deg = -0.1;
+        c.limits.pan_min_deg = 20.0;
+        c.limits.pan_max_deg = 10.0;
+        c.program = vec![TurntableSegment::Nod {
+            pan_deg: 0.0,
+            pitch_min_deg: -60.0,
+            pitch_max_deg: 10.0,
+            duration_s: 1.0,
+            speed_dps: Some(0.0),
+        }];
+        let e = violations(&c);
+        for key in
+            ["baud", "limits.backlash_deg", "limits.pan_min_deg", "program[0].pitch_min_deg", "program[0].speed_dps"]
+        {
+            assert!(e.contains(key), "{key} missing from {e}");
+        }
+    }
+
+    #[test]
+    fn segments_parse_from_scenario_toml() {
+        #[derive(Deserialize)]
+        struct Doc {
+            turntable: Vec<TurntableSegment>,
+        }
+        let doc: Doc = toml::from_str(
+            "[[turntable]]\nkind = \"nod\"\npan_deg = 0.0\npitch_min_deg = -50.0\npitch_max_deg = 10.0\nduration_s = 40.0\n\
+             [[turntable]]\nkind = \"sweep\"\npitch_deg = -30.0\npan_min_deg = -90.0\npan_max_deg = 90.0\nduration_s = 30.0\nspeed_dps = 20.0\n",
+        )
+        .unwrap();
+        let l = TurntableLimits::default();
+        assert_eq!(doc.turntable[0].clamped_speed_dps(&l), 8.0);
+        assert_eq!(doc.turntable[1].clamped_speed_dps(&l), 16.0);
+        let bad: Result<Doc, _> = toml::from_str(
+            "[[turntable]]\nkind = \"hold\"\npan_deg = 0.0\npitch_deg = 0.0\nduration_s = 1.0\npich = 2\n",
+        );
+        assert!(bad.err().unwrap().to_string().contains("pich"));
     }
 }

@@ -36,6 +36,10 @@ pub struct LaunchFile {
     /// Seconds to keep running after the scenario's duration before shutting down.
     #[serde(default = "default_extra_time")]
     pub extra_time_s: f64,
+    /// Seconds the simulated robot waits at its start pose for the group to
+    /// attach before the scenario starts.
+    #[serde(default = "default_start_delay")]
+    pub start_delay_s: f64,
     /// Give the run its own iceoryx2 root path and prefix (true unless the
     /// group must be reachable by outside tools at the configured ones).
     #[serde(default = "default_true")]
@@ -49,6 +53,9 @@ pub struct LaunchFile {
 
 fn default_extra_time() -> f64 {
     1.0
+}
+fn default_start_delay() -> f64 {
+    2.0
 }
 fn default_true() -> bool {
     true
@@ -78,6 +85,7 @@ pub enum PlanError {
 struct ScenarioHead {
     name: String,
     duration_s: f64,
+    start: [f64; 3],
 }
 
 /// A resolved plan: absolute paths, the scenario's name and duration, and
@@ -87,6 +95,10 @@ pub struct LaunchPlan {
     pub scenario_path: PathBuf,
     pub scenario_name: String,
     pub duration_s: f64,
+    /// The robot's start pose in the world: x_m, y_m, heading_deg.
+    pub start_pose: [f64; 3],
+    /// Real time the simulator waits before scenario time 0, s.
+    pub start_delay_s: f64,
     pub run_dir: PathBuf,
     pub robot: RobotConfig,
     pub extra_time_s: f64,
@@ -103,6 +115,7 @@ impl LaunchPlan {
             toml::from_str(&text).map_err(|e| PlanError::Parse { path: path.to_path_buf(), message: e.to_string() })?;
         let mut v = Violations::default();
         v.range("extra_time_s", file.extra_time_s, 0.0, 600.0);
+        v.range("start_delay_s", file.start_delay_s, 0.0, 600.0);
         v.range("status_period_ms", file.status_period_ms as f64, 50.0, 60_000.0);
         v.section("restart", |v| {
             v.range("min_backoff_ms", file.restart.min_backoff_ms as f64, 1.0, 600_000.0);
@@ -135,7 +148,15 @@ impl LaunchPlan {
                     .get("duration_s")
                     .and_then(|x| x.as_float().or_else(|| x.as_integer().map(|i| i as f64)))
                     .ok_or("missing key `duration_s`")?;
-                Ok(ScenarioHead { name, duration_s })
+                // The robot's start pose seeds dead reckoning (x_m, y_m, heading_deg).
+                let start = match v.get("robot").and_then(|r| r.get("start")).and_then(|s| s.as_array()) {
+                    Some(a) if a.len() == 3 => {
+                        let f = |x: &toml::Value| x.as_float().or_else(|| x.as_integer().map(|i| i as f64));
+                        [f(&a[0]).unwrap_or(0.0), f(&a[1]).unwrap_or(0.0), f(&a[2]).unwrap_or(0.0)]
+                    }
+                    _ => [0.0; 3],
+                };
+                Ok(ScenarioHead { name, duration_s, start })
             })
             .map_err(|message: String| PlanError::Scenario { path: scenario_path.clone(), message })?;
         if !(head.duration_s.is_finite() && head.duration_s > 0.0) {
@@ -151,11 +172,19 @@ impl LaunchPlan {
             Some(o) => o.to_path_buf(),
             None => resolve_relative(Some(path), &file.out_dir),
         };
+        // Absolute, normalised paths: they end up in the children's command
+        // lines and config, whatever their working directory.
+        std::fs::create_dir_all(&out_root)
+            .map_err(|e| PlanError::Read { path: out_root.clone(), message: format!("cannot create: {e}") })?;
+        let out_root = out_root.canonicalize().unwrap_or(out_root);
+        let scenario_path = scenario_path.canonicalize().unwrap_or(scenario_path);
         let run_dir = out_root.join(&head.name);
         let mut plan = LaunchPlan {
             scenario_path,
             scenario_name: head.name,
             duration_s: head.duration_s,
+            start_pose: head.start,
+            start_delay_s: file.start_delay_s,
             run_dir,
             robot,
             extra_time_s: file.extra_time_s,
@@ -177,7 +206,9 @@ impl LaunchPlan {
         self.robot.mapper.export_dir = self.run_dir.join("map");
         self.robot.mapper.checkpoint_path = self.run_dir.join("mapper.ckpt");
         if isolate_ipc {
-            self.robot.ipc.root_path = self.run_dir.join("iox2");
+            // A short root: iceoryx2's event sockets live under it, and Unix
+            // socket paths are limited to 108 bytes.
+            self.robot.ipc.root_path = std::env::temp_dir().join(format!("tilt3d-run-{}", std::process::id()));
             self.robot.ipc.prefix = format!("tilt3d_{}_", std::process::id());
         }
     }
@@ -214,7 +245,7 @@ mod tests {
     #[test]
     fn plan_binds_devices_and_outputs_into_the_run_dir() {
         let d = tempfile::tempdir().unwrap();
-        write(d.path(), "world.toml", "name = \"w1\"\nduration_s = 3.5\n");
+        write(d.path(), "world.toml", "name = \"w1\"\nduration_s = 3.5\n[robot]\nstart = [1.0, -2, 45.0]\n");
         write(d.path(), "robot.toml", "[scanner]\nbaud = 38400\n");
         let lf = write(
             d.path(),
@@ -224,11 +255,13 @@ mod tests {
         let plan = LaunchPlan::load(&lf, None, None).unwrap();
         assert_eq!(plan.scenario_name, "w1");
         assert_eq!(plan.duration_s, 3.5);
-        assert_eq!(plan.run_dir, d.path().join("out").join("w1"));
+        assert_eq!(plan.start_pose, [1.0, -2.0, 45.0]);
+        assert_eq!(plan.run_dir, d.path().canonicalize().unwrap().join("out").join("w1"));
         assert_eq!(plan.robot.scanner.baud, 38400, "the robot file's settings survive");
         assert_eq!(plan.robot.scanner.device, plan.run_dir.join("dev/lms291"));
         assert_eq!(plan.robot.mapper.export_dir, plan.run_dir.join("map"));
-        assert!(plan.robot.ipc.root_path.starts_with(&plan.run_dir));
+        assert!(plan.robot.ipc.root_path.as_os_str().len() < 40, "socket paths must stay short");
+        assert_ne!(plan.robot.ipc.root_path, tilt3d_config::IpcConfig::default().root_path);
         plan.check().unwrap();
     }
 

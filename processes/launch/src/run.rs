@@ -83,7 +83,7 @@ pub fn run(plan: &LaunchPlan) -> Result<RunSummary> {
     plan.check()?;
     let started = Instant::now();
     // A rerun starts from a clean map, devices and iceoryx2 root.
-    for sub in ["map", "dev", "iox2", "logs"] {
+    for sub in ["map", "dev", "logs"] {
         let _ = std::fs::remove_dir_all(plan.run_dir.join(sub));
     }
     let _ = std::fs::remove_file(&plan.robot.mapper.checkpoint_path);
@@ -108,6 +108,10 @@ pub fn run(plan: &LaunchPlan) -> Result<RunSummary> {
         links[1].clone().into(),
         "--base-link".into(),
         links[2].clone().into(),
+        "--start-delay-s".into(),
+        plan.start_delay_s.to_string().into(),
+        // The launcher ends the run (after its extra time), not the simulator.
+        "--forever".into(),
     ];
     report(&sup.add(ProcessSpec {
         name: "sim".into(),
@@ -119,10 +123,25 @@ pub fn run(plan: &LaunchPlan) -> Result<RunSummary> {
 
     for name in ROBOT_PROCESSES {
         let mut args: Vec<OsString> = vec!["--config".into(), cfg_path.clone().into()];
-        if name == "turntable" {
+        match name {
             // The scenario's [[turntable]] program drives the table.
-            args.push("--program".into());
-            args.push(plan.scenario_path.clone().into());
+            "turntable" => {
+                args.push("--program".into());
+                args.push(plan.scenario_path.clone().into());
+            }
+            // Dead reckoning starts at the robot's start pose.
+            "pose" => {
+                let [x, y, h] = plan.start_pose;
+                args.push("--start".into());
+                args.push(format!("{x},{y},{h}").into());
+            }
+            "mapper" => {
+                // The beam decisions of the whole run (interfaces.md), next to the export.
+                let scans = ((plan.duration_s + plan.start_delay_s + plan.extra_time_s + 5.0) * 30.0) as usize;
+                args.push("--beam-log-scans".into());
+                args.push(scans.to_string().into());
+            }
+            _ => {}
         }
         report(&sup.add(ProcessSpec {
             name: name.into(),
@@ -132,7 +151,7 @@ pub fn run(plan: &LaunchPlan) -> Result<RunSummary> {
         }));
     }
 
-    let run_for = Duration::from_secs_f64(plan.duration_s + plan.extra_time_s);
+    let run_for = Duration::from_secs_f64(plan.start_delay_s + plan.duration_s + plan.extra_time_s);
     let period = Duration::from_millis(plan.status_period_ms);
     let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
     let mut interrupted = false;
@@ -215,6 +234,11 @@ pub fn run(plan: &LaunchPlan) -> Result<RunSummary> {
         mapper_stats,
     };
     let summary_path = plan.run_dir.join("summary.json");
+    drop(status);
+    drop(ipc);
+    if plan.robot.ipc.root_path.starts_with(std::env::temp_dir()) {
+        let _ = std::fs::remove_dir_all(&plan.robot.ipc.root_path);
+    }
     std::fs::write(&summary_path, serde_json::to_string_pretty(&summary)?)?;
     Ok(summary)
 }

@@ -102,6 +102,10 @@ impl Supervisor {
         let name = p.spec.name.clone();
         let mut cmd = Command::new(&p.spec.program);
         cmd.args(&p.spec.args).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped());
+        // An error exit of a child is one line in the log, not a backtrace.
+        if std::env::var_os("RUST_LIB_BACKTRACE").is_none() {
+            cmd.env("RUST_LIB_BACKTRACE", "0");
+        }
         match cmd.spawn() {
             Ok(mut child) => {
                 let pid = child.id();

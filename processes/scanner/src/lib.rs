@@ -1,1 +1,17 @@
+//! The SICK LMS291 on the robot (system.md §1, lms2xx-protocol.md).
+//!
+//! - [`codec`]: telegrams, CRC, requests and replies, no I/O.
+//! - [`stream`]: the streaming decoder (chunks → telegrams / ACK / NAK / rejections).
+//! - [`scan`]: a B0 reply → `ScanPacket`.
+//! - [`clock`]: `monotonic_ns` and the per-scan timestamp model.
+//! - [`driver`]: the serial driver with initialisation, the query cycle,
+//!   fault counting and recovery.
 
+pub mod clock;
+pub mod codec;
+pub mod driver;
+pub mod scan;
+pub mod stream;
+
+pub use clock::monotonic_ns;
+pub use driver::{DriverError, Lms291Driver, RunEvent, ScanOutcome, ScannerCounters};

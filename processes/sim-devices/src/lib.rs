@@ -9,9 +9,12 @@
 //! - [`lms291`]: the SICK LMS291 (lms2xx-protocol.md).
 //! - [`stepper`]: the pan/tilt turntable's pulse-output motion controller.
 //! - [`base`]: the robot base's wheel odometry, gyro and tilt sensor.
+//! - [`pty`]: the pty pair, its symlink and the device thread with fault
+//!   switches (disappear / reappear / mute / garbage) every device uses.
 
 pub mod base;
 pub mod lms291;
+pub mod pty;
 pub mod stepper;
 
 /// The beam timing of one scan the virtual LMS291 is about to measure, in

@@ -1,0 +1,373 @@
+//! Per-stage latencies of the running group, computed from the stamps the
+//! wire types carry (all CLOCK_MONOTONIC, one clock for the whole group):
+//! pure, so every rule here is unit-tested without IPC.
+//!
+//! Stages:
+//! - scanner: `host_receive_stamp_ns` (last telegram byte in) →
+//!   `publish_stamp_ns` of each ScanPacket;
+//! - iceoryx2 hop: a message's publish stamp → this bench's subscriber woken
+//!   (for scans, tiles and verdicts);
+//! - mapper: the scan that let the DAF judge a scan arrives → the tile (and
+//!   verdict) built from it is published. The DAF needs scan i+1 to judge
+//!   scan i (system.md §7), so a tile carries scan i's receive stamp
+//!   (`GridTile::scan_receive_stamp_ns`) but cannot be made before scan i+1
+//!   arrived; that deliberate one-scan delay is reported on its own
+//!   (`daf_delay`) and the mapper's own time is measured from scan i+1;
+//! - the 40 ms cycle: the period between successive scans' receive stamps,
+//!   its deviation from the configured cycle, and the deadlines missed
+//!   (period > cycle + tolerance, or a lost scan).
+
+use serde::Serialize;
+use tilt3d_common::stats::LatencyHistogram;
+use tilt3d_shared_types::{FlatnessVerdict, GridTile, ScanPacket};
+
+use crate::stats::StageSummary;
+
+/// Scans remembered for the mapper's DAF look-up: > 1 s at 25 Hz.
+const RECENT_SCANS: usize = 64;
+
+/// Event counts of a run (not latencies).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct Counts {
+    /// Scans seen at all (including history and the warm-up).
+    pub scans_seen: u64,
+    /// Scans, tiles and verdicts recorded (published after the warm-up).
+    pub scans: u64,
+    pub tiles: u64,
+    pub verdicts: u64,
+    /// Cycles whose period exceeded cycle + tolerance, plus one per gap.
+    pub missed_deadlines: u64,
+    /// Scans missing from the sequence (CRC drops, timeouts).
+    pub lost_scans: u64,
+    /// The scanner's sequence went back: it was restarted.
+    pub scanner_restarts: u64,
+    /// Stamps that were zero or out of order (a stage that does not stamp).
+    pub bad_stamps: u64,
+    /// Tiles and verdicts whose next scan was unknown or later than their
+    /// publication: measured from their own scan, no DAF delay recorded.
+    pub without_daf_successor: u64,
+    /// Shortest and longest recorded cycle period, ns (0 when none).
+    pub period_min_ns: u64,
+    pub period_max_ns: u64,
+}
+
+/// One stage in the report.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Stage {
+    pub name: &'static str,
+    pub what: &'static str,
+    #[serde(flatten)]
+    pub summary: StageSummary,
+}
+
+/// Collects the stages from the messages the bench receives.
+pub struct StageCollector {
+    cycle_ns: u64,
+    tolerance_ns: u64,
+    record_from_ns: u64,
+    scanner: LatencyHistogram,
+    hop_scan: LatencyHistogram,
+    hop_tile: LatencyHistogram,
+    hop_verdict: LatencyHistogram,
+    mapper_tile: LatencyHistogram,
+    mapper_verdict: LatencyHistogram,
+    daf_delay: LatencyHistogram,
+    scan_to_tile: LatencyHistogram,
+    cycle_period: LatencyHistogram,
+    cycle_deviation: LatencyHistogram,
+    counts: Counts,
+    recent: [(u64, u64); RECENT_SCANS],
+    recent_len: usize,
+    recent_next: usize,
+    last_scan: Option<(u64, u64)>,
+}
+
+/// `later − earlier` when both are set and in order.
+fn span(earlier: u64, later: u64) -> Option<u64> {
+    (earlier > 0 && later >= earlier).then(|| later - earlier)
+}
+
+impl StageCollector {
+    /// `record_from_ns`: messages stamped earlier (history, start-up) only
+    /// feed the look-ups and the cycle's sequence tracking.
+    pub fn new(cycle_ns: u64, tolerance_ns: u64, record_from_ns: u64) -> Self {
+        Self {
+            cycle_ns,
+            tolerance_ns,
+            record_from_ns,
+            scanner: LatencyHistogram::new(),
+            hop_scan: LatencyHistogram::new(),
+            hop_tile: LatencyHistogram::new(),
+            hop_verdict: LatencyHistogram::new(),
+            mapper_tile: LatencyHistogram::new(),
+            mapper_verdict: LatencyHistogram::new(),
+            daf_delay: LatencyHistogram::new(),
+            scan_to_tile: LatencyHistogram::new(),
+            cycle_period: LatencyHistogram::new(),
+            cycle_deviation: LatencyHistogram::new(),
+            counts: Counts::default(),
+            recent: [(0, 0); RECENT_SCANS],
+            recent_len: 0,
+            recent_next: 0,
+            last_scan: None,
+        }
+    }
+
+    pub fn counts(&self) -> Counts {
+        self.counts
+    }
+
+    /// The receive stamp of scan `seq`, if it is among the recent ones.
+    pub fn scan_receive_ns(&self, seq: u64) -> Option<u64> {
+        self.recent[..self.recent_len].iter().find(|(s, _)| *s == seq).map(|&(_, r)| r)
+    }
+
+    /// One ScanPacket; `wake_ns` is when the bench's subscriber was woken.
+    pub fn on_scan(&mut self, p: &ScanPacket, wake_ns: u64) {
+        self.counts.scans_seen += 1;
+        let recv = p.host_receive_stamp_ns;
+        self.recent[self.recent_next] = (p.seq, recv);
+        self.recent_next = (self.recent_next + 1) % RECENT_SCANS;
+        self.recent_len = (self.recent_len + 1).min(RECENT_SCANS);
+
+        let recording = recv >= self.record_from_ns && recv > 0;
+        // Where this scan stands in the sequence: the next one, after a gap,
+        // a replay of the last one, or a restarted scanner.
+        let step = self
+            .last_scan
+            .map(|(last_seq, last_recv)| (p.seq.cmp(&last_seq), p.seq.saturating_sub(last_seq), last_recv));
+        match step {
+            Some((std::cmp::Ordering::Equal, _, _)) => return, // history replayed on reconnect
+            Some((std::cmp::Ordering::Less, _, _)) => self.counts.scanner_restarts += 1,
+            Some((std::cmp::Ordering::Greater, 1, last_recv)) if recording => self.record_period(last_recv, recv),
+            Some((std::cmp::Ordering::Greater, gap, _)) if recording && gap > 1 => {
+                self.counts.lost_scans += gap - 1;
+                self.counts.missed_deadlines += 1;
+            }
+            _ => {}
+        }
+        self.last_scan = Some((p.seq, recv));
+        if !recording {
+            return;
+        }
+        self.counts.scans += 1;
+        match span(recv, p.publish_stamp_ns) {
+            Some(d) => self.scanner.record_ns(d),
+            None => self.counts.bad_stamps += 1,
+        }
+        match span(p.publish_stamp_ns, wake_ns) {
+            Some(d) => self.hop_scan.record_ns(d),
+            None => self.counts.bad_stamps += 1,
+        }
+    }
+
+    fn record_period(&mut self, last_recv: u64, recv: u64) {
+        let Some(period) = span(last_recv, recv) else {
+            self.counts.bad_stamps += 1;
+            return;
+        };
+        self.cycle_period.record_ns(period);
+        self.cycle_deviation.record_ns(period.abs_diff(self.cycle_ns));
+        if period > self.cycle_ns + self.tolerance_ns {
+            self.counts.missed_deadlines += 1;
+        }
+        self.counts.period_min_ns = match self.counts.period_min_ns {
+            0 => period,
+            m => m.min(period),
+        };
+        self.counts.period_max_ns = self.counts.period_max_ns.max(period);
+    }
+
+    /// The mapper's own time and the DAF delay of an output built from scan
+    /// `scan_seq` (received at `scan_receive_ns`) and published at `stamp_ns`.
+    fn mapper_span(&mut self, scan_seq: u64, scan_receive_ns: u64, stamp_ns: u64) -> Option<(u64, Option<u64>)> {
+        match self.scan_receive_ns(scan_seq + 1) {
+            Some(next) if next >= scan_receive_ns && next <= stamp_ns => {
+                Some((stamp_ns - next, span(scan_receive_ns, next).or(Some(0))))
+            }
+            _ => {
+                self.counts.without_daf_successor += 1;
+                span(scan_receive_ns, stamp_ns).map(|d| (d, None))
+            }
+        }
+    }
+
+    /// One GridTile.
+    pub fn on_tile(&mut self, t: &GridTile, wake_ns: u64) {
+        if t.stamp_ns < self.record_from_ns {
+            return;
+        }
+        self.counts.tiles += 1;
+        match span(t.stamp_ns, wake_ns) {
+            Some(d) => self.hop_tile.record_ns(d),
+            None => self.counts.bad_stamps += 1,
+        }
+        match span(t.scan_receive_stamp_ns, t.stamp_ns) {
+            Some(d) => self.scan_to_tile.record_ns(d),
+            None => self.counts.bad_stamps += 1,
+        }
+        match self.mapper_span(t.scan_seq, t.scan_receive_stamp_ns, t.stamp_ns) {
+            Some((own, daf)) => {
+                self.mapper_tile.record_ns(own);
+                if let Some(d) = daf {
+                    self.daf_delay.record_ns(d);
+                }
+            }
+            None => self.counts.bad_stamps += 1,
+        }
+    }
+
+    /// One FlatnessVerdict (the DAF delay is recorded from tiles only: one
+    /// per scan).
+    pub fn on_verdict(&mut self, v: &FlatnessVerdict, wake_ns: u64) {
+        if v.stamp_ns < self.record_from_ns {
+            return;
+        }
+        self.counts.verdicts += 1;
+        match span(v.stamp_ns, wake_ns) {
+            Some(d) => self.hop_verdict.record_ns(d),
+            None => self.counts.bad_stamps += 1,
+        }
+        match self.mapper_span(v.scan_seq, v.scan_receive_stamp_ns, v.stamp_ns) {
+            Some((own, _)) => self.mapper_verdict.record_ns(own),
+            None => self.counts.bad_stamps += 1,
+        }
+    }
+
+    /// Every stage with its percentiles, in pipeline order.
+    pub fn stages(&self) -> Vec<Stage> {
+        let s = |name, what, h: &LatencyHistogram| Stage { name, what, summary: StageSummary::from(h.summary()) };
+        vec![
+            s("scanner", "last telegram byte in -> ScanPacket published", &self.scanner),
+            s("ipc_hop_scan", "ScanPacket published -> bench subscriber woken (864 B)", &self.hop_scan),
+            s("mapper_tile", "scan i+1 received -> GridTile of scan i published (no DAF delay)", &self.mapper_tile),
+            s("mapper_verdict", "scan i+1 received -> FlatnessVerdict of scan i published", &self.mapper_verdict),
+            s("daf_delay", "scan i received -> scan i+1 received (the deliberate one-scan delay)", &self.daf_delay),
+            s("scan_to_tile_total", "scan i received -> its GridTile published (all included)", &self.scan_to_tile),
+            s("ipc_hop_tile", "GridTile published -> bench subscriber woken (29 KiB)", &self.hop_tile),
+            s("ipc_hop_verdict", "FlatnessVerdict published -> bench subscriber woken", &self.hop_verdict),
+            s("cycle_period", "successive ScanPacket receive stamps", &self.cycle_period),
+            s("cycle_jitter", "|period - configured cycle|", &self.cycle_deviation),
+        ]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MS: u64 = 1_000_000;
+    const US: u64 = 1_000;
+    const T0: u64 = 1_000 * MS;
+
+    fn scan(seq: u64, recv: u64, publish: u64) -> ScanPacket {
+        let mut p = ScanPacket::zeroed();
+        p.seq = seq;
+        p.host_receive_stamp_ns = recv;
+        p.publish_stamp_ns = publish;
+        p
+    }
+
+    fn tile(scan_seq: u64, scan_recv: u64, stamp: u64) -> Box<GridTile> {
+        let mut t: Box<GridTile> = bytemuck::zeroed_box();
+        t.scan_seq = scan_seq;
+        t.scan_receive_stamp_ns = scan_recv;
+        t.stamp_ns = stamp;
+        t
+    }
+
+    fn summary<'a>(stages: &'a [Stage], name: &str) -> &'a StageSummary {
+        &stages.iter().find(|s| s.name == name).unwrap().summary
+    }
+
+    #[test]
+    fn scanner_hop_and_cycle_from_stamps() {
+        let mut c = StageCollector::new(40 * MS, 5 * MS, T0);
+        // 40 ms cycle; the scanner takes 300 µs; the hop 60 µs; scan 3 arrives 47 ms late (> 45).
+        let recv = [T0, T0 + 40 * MS, T0 + 80 * MS, T0 + 127 * MS];
+        for (i, &r) in recv.iter().enumerate() {
+            c.on_scan(&scan(i as u64 + 1, r, r + 300 * US), r + 360 * US);
+        }
+        let st = c.stages();
+        assert_eq!(summary(&st, "scanner").count, 4);
+        assert_eq!(summary(&st, "scanner").p50_us, 300);
+        assert_eq!(summary(&st, "ipc_hop_scan").max_us, 60);
+        assert_eq!(summary(&st, "cycle_period").count, 3);
+        assert_eq!(summary(&st, "cycle_jitter").max_us, 7_000);
+        let n = c.counts();
+        assert_eq!(n.missed_deadlines, 1);
+        assert_eq!((n.period_min_ns, n.period_max_ns), (40 * MS, 47 * MS));
+        assert_eq!(n.lost_scans, 0);
+    }
+
+    #[test]
+    fn gaps_restarts_and_warmup() {
+        let mut c = StageCollector::new(40 * MS, 5 * MS, T0);
+        // before the warm-up ends: tracked, not recorded
+        c.on_scan(&scan(1, T0 - 40 * MS, T0 - 39 * MS), T0 - 39 * MS);
+        c.on_scan(&scan(2, T0, T0 + MS), T0 + MS);
+        c.on_scan(&scan(2, T0, T0 + MS), T0 + 2 * MS); // history duplicate
+        c.on_scan(&scan(5, T0 + 120 * MS, T0 + 121 * MS), T0 + 121 * MS); // 3, 4 lost
+        c.on_scan(&scan(1, T0 + 160 * MS, T0 + 161 * MS), T0 + 161 * MS); // restarted
+        let n = c.counts();
+        assert_eq!(n.scans_seen, 5);
+        assert_eq!(n.scans, 3, "warm-up scan and the duplicate are not recorded");
+        assert_eq!(n.lost_scans, 2);
+        assert_eq!(n.missed_deadlines, 1);
+        assert_eq!(n.scanner_restarts, 1);
+        // the period 1 → 2 straddles the warm-up start: recorded (2 was received after it)
+        assert_eq!(summary(&c.stages(), "cycle_period").count, 1);
+    }
+
+    #[test]
+    fn mapper_time_excludes_the_daf_delay() {
+        let mut c = StageCollector::new(40 * MS, 5 * MS, T0);
+        c.on_scan(&scan(10, T0, T0 + 300 * US), T0 + 400 * US);
+        c.on_scan(&scan(11, T0 + 40 * MS, T0 + 40 * MS + 300 * US), T0 + 40 * MS + 400 * US);
+        // tile of scan 10, published 2.5 ms after scan 11 arrived
+        c.on_tile(&tile(10, T0, T0 + 42_500 * US), T0 + 42_600 * US);
+        let st = c.stages();
+        assert_eq!(summary(&st, "mapper_tile").p50_us, 2_500);
+        assert_eq!(summary(&st, "daf_delay").p50_us, 40_000);
+        assert!(summary(&st, "scan_to_tile_total").max_us >= 42_000);
+        assert_eq!(summary(&st, "ipc_hop_tile").p50_us, 100);
+        assert_eq!(c.counts().without_daf_successor, 0);
+    }
+
+    #[test]
+    fn mapper_without_a_delay_is_measured_from_its_own_scan() {
+        let mut c = StageCollector::new(40 * MS, 5 * MS, T0);
+        c.on_scan(&scan(10, T0, T0 + 300 * US), T0 + 400 * US);
+        // published 3 ms after its own scan, before scan 11 exists
+        let mut v: FlatnessVerdict = bytemuck::Zeroable::zeroed();
+        v.scan_seq = 10;
+        v.scan_receive_stamp_ns = T0;
+        v.stamp_ns = T0 + 3 * MS;
+        c.on_verdict(&v, T0 + 3 * MS + 50 * US);
+        let st = c.stages();
+        assert_eq!(summary(&st, "mapper_verdict").p50_us, 3_000);
+        assert_eq!(summary(&st, "daf_delay").count, 0);
+        assert_eq!(c.counts().without_daf_successor, 1);
+        assert_eq!(c.counts().verdicts, 1);
+    }
+
+    #[test]
+    fn zero_stamps_are_counted_not_recorded() {
+        let mut c = StageCollector::new(40 * MS, 5 * MS, T0);
+        c.on_scan(&scan(1, T0, 0), T0 + MS); // scanner that does not stamp its publication
+        let st = c.stages();
+        assert_eq!(summary(&st, "scanner").count, 0);
+        assert_eq!(summary(&st, "ipc_hop_scan").count, 0);
+        assert_eq!(c.counts().bad_stamps, 2);
+    }
+
+    #[test]
+    fn recent_scans_forget_the_oldest() {
+        let mut c = StageCollector::new(40 * MS, 5 * MS, 0);
+        for s in 0..(RECENT_SCANS as u64 + 10) {
+            c.on_scan(&scan(s, T0 + s * 40 * MS, T0 + s * 40 * MS + 1), T0 + s * 40 * MS + 2);
+        }
+        assert_eq!(c.scan_receive_ns(0), None);
+        assert_eq!(c.scan_receive_ns(RECENT_SCANS as u64 + 9), Some(T0 + (RECENT_SCANS as u64 + 9) * 40 * MS));
+    }
+}

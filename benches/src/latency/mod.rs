@@ -1,0 +1,775 @@
+//! `tilt3d-bench latency`: the real process group on the simulator,
+//! measured per stage.
+//!
+//! The bench writes a scenario that lasts the measurement, a robot
+//! configuration (the template deploy/sim/robot-sim.toml with the run's own
+//! iceoryx2 root path and prefix, and in `rt` mode the project's real-time
+//! settings) and a launch file into its run directory, and starts
+//! `tilt3d-launch` from beside its own binary. The launch file does not let
+//! the launcher isolate the group (`isolate_ipc = false`): the robot
+//! configuration already carries a root path inside the run directory and a
+//! prefix with the bench's pid, so the bench knows the group's services, and
+//! it checks them against the robot.toml the launcher hands its processes.
+//!
+//! The bench then subscribes to the scans, tiles and verdicts like any
+//! consumer of the group (a WaitSet on their listeners, woken by the
+//! producers' notifications) and computes each stage from the stamps the
+//! messages carry ([`collector`]). After a warm-up (start-up, history) it
+//! records for `--seconds`, stops the group with SIGINT (the launcher's
+//! orderly stop) and reports.
+//!
+//! Modes: `idle`; `hog` = every core loaded by `stress-ng --cpu <nproc>` at
+//! normal priority; `rt` = the hog plus the project's real-time settings,
+//! taken from its systemd units (deploy/systemd: CPU and SCHED_FIFO priority
+//! per role) into the `[realtime]` section. In `rt` the bench checks after
+//! the warm-up that every robot process really runs SCHED_FIFO and sets it
+//! from outside, the way systemd does, for any that did not; the simulator,
+//! which stands in for hardware a CPU hog cannot slow down, gets SCHED_FIFO
+//! above the robot processes; the bench's own subscriber runs with the
+//! mapper's settings. The JSON records every process's scheduling.
+
+pub mod collector;
+pub mod system;
+pub mod world;
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, ValueEnum};
+use iceoryx2::prelude::CallbackProgression;
+use iceoryx2::waitset::WaitSetRunResult;
+use serde::Serialize;
+use tilt3d_common::clock::monotonic_ns;
+use tilt3d_common::ipc::{Consumer, Ipc};
+use tilt3d_config::{IpcConfig, RealtimeConfig, RobotConfig};
+use tilt3d_launch::plan::LaunchPlan;
+use tilt3d_launch::run::{ROBOT_PROCESSES, sibling_binary};
+use tilt3d_shared_types::{FlatnessVerdict, GridTile, ScanPacket, services};
+
+use crate::machine::MachineInfo;
+use collector::{Counts, Stage, StageCollector};
+use system::{Hog, ProcessScheduling};
+use world::Motion;
+
+/// Load and scheduling of a latency run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Mode {
+    /// Nothing else running.
+    Idle,
+    /// Every core loaded by stress-ng at normal priority.
+    Hog,
+    /// The hog plus the project's real-time settings (SCHED_FIFO, CPU pinning).
+    Rt,
+}
+
+/// `tilt3d-bench latency` options.
+#[derive(Debug, Clone, Args)]
+pub struct LatencyArgs {
+    /// Measured seconds (after the warm-up).
+    #[arg(long, default_value_t = 60.0)]
+    pub seconds: f64,
+    #[arg(long, value_enum, default_value_t = Mode::Idle)]
+    pub mode: Mode,
+    /// Seconds after the first scan before recording starts (start-up, history, attach).
+    #[arg(long, default_value_t = 5.0)]
+    pub warmup_seconds: f64,
+    /// A cycle longer than the configured cycle plus this is a missed deadline, ms.
+    #[arg(long, default_value_t = 5.0)]
+    pub tolerance_ms: f64,
+    /// The simulated robot stands still instead of driving back and forth.
+    #[arg(long)]
+    pub hold_still: bool,
+    /// Robot configuration template (default: deploy/sim/robot-sim.toml of the source tree).
+    #[arg(long)]
+    pub robot_config: Option<PathBuf>,
+    /// Run directory: generated files, the group's output and logs
+    /// (default: <target>/tilt3d-bench/latency-<mode>-<time>/).
+    #[arg(long)]
+    pub run_dir: Option<PathBuf>,
+    /// Do not build the group's binaries first (the default when started by `cargo run`).
+    #[arg(long)]
+    pub no_build: bool,
+    /// Seconds to wait for the first ScanPacket before giving up.
+    #[arg(long, default_value_t = 30.0)]
+    pub first_scan_timeout_s: f64,
+    /// Write the JSON result here (default: <target>/tilt3d-bench/latency-<time>.json).
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+impl LatencyArgs {
+    pub fn validated(self) -> Result<Self, String> {
+        let check = |name: &str, v: f64, lo: f64, hi: f64, lo_open: bool| {
+            let ok = v.is_finite() && v <= hi && if lo_open { v > lo } else { v >= lo };
+            if ok {
+                Ok(())
+            } else {
+                Err(format!("--{name} {v} must be within {}{lo}..={hi}", if lo_open { ">" } else { "" }))
+            }
+        };
+        check("seconds", self.seconds, 0.0, 3600.0, true)?;
+        check("warmup-seconds", self.warmup_seconds, 0.0, 120.0, false)?;
+        check("tolerance-ms", self.tolerance_ms, 0.0, 1000.0, true)?;
+        check("first-scan-timeout-s", self.first_scan_timeout_s, 1.0, 600.0, false)?;
+        Ok(self)
+    }
+}
+
+// ------------------------------------------------------------------- results
+
+#[derive(Debug, Clone, Serialize)]
+pub struct LatencySettings {
+    pub mode: Mode,
+    pub seconds: f64,
+    pub warmup_seconds: f64,
+    pub cycle_ms: u32,
+    pub tolerance_ms: f64,
+    pub motion: &'static str,
+    pub hog: Option<String>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct GroupInfo {
+    pub run_dir: String,
+    pub launcher_log: String,
+    pub ipc_root_path: String,
+    pub ipc_prefix: String,
+    /// Scheduling of the group's processes and of the bench, after the warm-up.
+    pub processes: Vec<ProcessScheduling>,
+    /// The launcher's summary.json (its own counters, the mapper's statistics).
+    pub launcher_summary: Option<serde_json::Value>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct LatencyReport {
+    pub bench: &'static str,
+    pub machine: MachineInfo,
+    pub settings: LatencySettings,
+    pub group: GroupInfo,
+    pub stages: Vec<Stage>,
+    pub counts: Counts,
+    /// Why the run ended before its time, if it did.
+    pub ended_early: Option<String>,
+    pub warnings: Vec<String>,
+}
+
+/// The console table of a report.
+pub fn format_table(r: &LatencyReport) -> String {
+    use std::fmt::Write;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "latency: process group on the simulator, mode {:?}, {:.0} s measured, cycle {} ms (+{} ms tolerance)\n{}",
+        r.settings.mode,
+        r.settings.seconds,
+        r.settings.cycle_ms,
+        r.settings.tolerance_ms,
+        r.machine.line()
+    );
+    let _ = writeln!(s, "{:<20}{:>8}{:>10}{:>10}{:>10}{:>10}  what", "stage (µs)", "n", "p50", "p99", "p99.9", "max");
+    for st in &r.stages {
+        let m = &st.summary;
+        let _ = writeln!(
+            s,
+            "{:<20}{:>8}{:>10}{:>10}{:>10}{:>10}  {}",
+            st.name, m.count, m.p50_us, m.p99_us, m.p999_us, m.max_us, st.what
+        );
+    }
+    let c = &r.counts;
+    let _ = writeln!(
+        s,
+        "scans {} (seen {}), tiles {}, verdicts {}; missed deadlines {}, lost scans {}, scanner restarts {}, \
+         bad stamps {}, outputs without a DAF successor {}",
+        c.scans,
+        c.scans_seen,
+        c.tiles,
+        c.verdicts,
+        c.missed_deadlines,
+        c.lost_scans,
+        c.scanner_restarts,
+        c.bad_stamps,
+        c.without_daf_successor
+    );
+    for p in &r.group.processes {
+        let _ = writeln!(
+            s,
+            "  {:<18} pid {:>7}  {:<12} prio {:>2}  cpus {:?}{}",
+            p.name,
+            p.pid,
+            p.policy,
+            p.priority,
+            p.cpus,
+            if p.set_by.is_empty() { String::new() } else { format!("  (set by {})", p.set_by) }
+        );
+    }
+    if let Some(e) = &r.ended_early {
+        let _ = writeln!(s, "ended early: {e}");
+    }
+    for w in &r.warnings {
+        let _ = writeln!(s, "warning: {w}");
+    }
+    let _ = writeln!(s, "run dir: {}", r.group.run_dir);
+    s
+}
+
+// ----------------------------------------------------------- the IPC side
+
+/// What the periodic check of [`collect`] decides.
+pub enum Tick {
+    Continue,
+    Stop(String),
+}
+
+/// How [`collect`] ended.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum CollectEnd {
+    /// `until` was reached.
+    Done,
+    /// The tick asked to stop (the reason).
+    Stopped(String),
+    /// SIGINT or SIGTERM.
+    Signalled,
+}
+
+/// The bench's subscription to the group's scans, tiles and verdicts.
+pub struct GroupSubscription {
+    scans: Consumer<ScanPacket>,
+    tiles: Consumer<GridTile>,
+    verdicts: Consumer<FlatnessVerdict>,
+}
+
+impl GroupSubscription {
+    pub fn new(ipc: &Ipc) -> Result<Self> {
+        Ok(Self {
+            scans: ipc.consumer(services::SCAN)?,
+            tiles: ipc.consumer(services::MAP_TILE)?,
+            verdicts: ipc.consumer(services::FLATNESS)?,
+        })
+    }
+
+    /// Feeds `collector` until `until`. Sleeps in a WaitSet on the three
+    /// listeners (no polling); every 250 ms it calls `tick`, which may stop
+    /// the run. On each wake-up scans are drained before tiles and verdicts,
+    /// so the scan a tile waited for is known when the tile is handled.
+    pub fn collect(
+        &self,
+        ipc: &Ipc,
+        collector: &mut StageCollector,
+        until: Instant,
+        mut tick: impl FnMut(&StageCollector) -> Tick,
+    ) -> Result<CollectEnd> {
+        let ws = ipc.waitset()?;
+        let attach = |l| ws.attach_notification(l).map_err(|e| anyhow::anyhow!("WaitSet attach: {e:?}"));
+        let g_scan = attach(self.scans.listener())?;
+        let g_tile = attach(self.tiles.listener())?;
+        let g_verdict = attach(self.verdicts.listener())?;
+        let g_tick =
+            ws.attach_interval(Duration::from_millis(250)).map_err(|e| anyhow::anyhow!("WaitSet interval: {e:?}"))?;
+        loop {
+            let now = Instant::now();
+            if now >= until {
+                return Ok(CollectEnd::Done);
+            }
+            let mut woke = [None::<u64>; 3];
+            let mut ticked = false;
+            let result = ws
+                .wait_and_process_once_with_timeout(
+                    |id| {
+                        let t = monotonic_ns();
+                        if id.has_event_from(&g_scan) {
+                            woke[0].get_or_insert(t);
+                        } else if id.has_event_from(&g_tile) {
+                            woke[1].get_or_insert(t);
+                        } else if id.has_event_from(&g_verdict) {
+                            woke[2].get_or_insert(t);
+                        } else if id.has_event_from(&g_tick) {
+                            ticked = true;
+                        }
+                        CallbackProgression::Continue
+                    },
+                    until - now,
+                )
+                .map_err(|e| anyhow::anyhow!("WaitSet wait: {e:?}"))?;
+            if matches!(result, WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) {
+                return Ok(CollectEnd::Signalled);
+            }
+            let scans = &self.scans;
+            if let Some(w) = woke[0] {
+                scans.take_events();
+                scans.drain(|p| collector.on_scan(p, w))?;
+            }
+            if let Some(w) = woke[1] {
+                self.tiles.take_events();
+                self.tiles.drain(|t| {
+                    // The scan this tile waited for was published before the
+                    // tile: if it is not known yet, it is queued.
+                    if collector.scan_receive_ns(t.scan_seq + 1).is_none() {
+                        let _ = scans.drain(|p| collector.on_scan(p, monotonic_ns()));
+                    }
+                    collector.on_tile(t, w)
+                })?;
+            }
+            if let Some(w) = woke[2] {
+                self.verdicts.take_events();
+                self.verdicts.drain(|v| {
+                    if collector.scan_receive_ns(v.scan_seq + 1).is_none() {
+                        let _ = scans.drain(|p| collector.on_scan(p, monotonic_ns()));
+                    }
+                    collector.on_verdict(v, w)
+                })?;
+            }
+            if ticked && let Tick::Stop(why) = tick(collector) {
+                return Ok(CollectEnd::Stopped(why));
+            }
+        }
+    }
+}
+
+// ------------------------------------------------------------ the run
+
+/// The group's binaries the launcher runs from beside itself.
+fn group_binaries() -> Vec<String> {
+    let mut v: Vec<String> = ["launch", "sim", "render"].iter().map(|n| format!("tilt3d-{n}")).collect();
+    v.extend(ROBOT_PROCESSES.iter().map(|n| format!("tilt3d-{n}")));
+    v
+}
+
+/// Started by `cargo run`, builds the group's binaries with the same cargo
+/// and profile first, so the launched processes are never stale against the
+/// bench (a stale build fails iceoryx2's wire check). A failing build is
+/// reported, and the check for the binaries below says what is missing.
+fn build_group(warnings: &mut Vec<String>) {
+    let Some(cargo) = std::env::var_os("CARGO") else { return };
+    let profile_dir =
+        std::env::current_exe().ok().and_then(|p| p.parent().and_then(|d| d.file_name()).map(|n| n.to_owned()));
+    let release = match profile_dir.as_ref().and_then(|n| n.to_str()) {
+        Some("release") => true,
+        Some("debug") => false,
+        _ => return,
+    };
+    let manifest = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../Cargo.toml");
+    let mut cmd = Command::new(cargo);
+    cmd.arg("build").arg("--manifest-path").arg(&manifest).arg("--bins");
+    if release {
+        cmd.arg("--release");
+    }
+    for b in group_binaries() {
+        cmd.arg("-p").arg(b);
+    }
+    tracing::info!(profile = if release { "release" } else { "debug" }, "building the group's binaries");
+    match cmd.stdin(Stdio::null()).status() {
+        Ok(s) if s.success() => {}
+        Ok(s) => warnings.push(format!("building the group's binaries failed ({s}); using what is there")),
+        Err(e) => warnings.push(format!("cannot run cargo to build the group's binaries: {e}")),
+    }
+}
+
+fn wait_for_robot_toml(path: &Path, launcher: &mut Child, timeout: Duration) -> Result<RobotConfig> {
+    let start = Instant::now();
+    let mut last_err = String::from("not written yet");
+    while start.elapsed() < timeout {
+        if let Some(status) = launcher.try_wait()? {
+            bail!("tilt3d-launch exited ({status}) before starting the group");
+        }
+        if path.exists() {
+            // It may be half-written: retry until it parses.
+            match RobotConfig::load(path) {
+                Ok(c) => return Ok(c),
+                Err(e) => last_err = e.to_string(),
+            }
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    bail!("{} did not appear within {:.0} s: {last_err}", path.display(), timeout.as_secs_f64())
+}
+
+fn same_group(a: &IpcConfig, b: &IpcConfig) -> bool {
+    a.root_path == b.root_path && a.prefix == b.prefix
+}
+
+/// The run: files, hog, launcher, measurement, orderly stop, report.
+pub fn run(args: &LatencyArgs) -> Result<LatencyReport> {
+    let machine = MachineInfo::detect();
+    let mut warnings = Vec::new();
+    if !args.no_build {
+        build_group(&mut warnings);
+    }
+    let missing: Vec<String> = group_binaries().into_iter().filter(|b| !sibling_binary(b).is_file()).collect();
+    if !missing.is_empty() {
+        let dir = sibling_binary("x").parent().map(Path::to_path_buf).unwrap_or_default();
+        let release = if dir.ends_with("debug") { "" } else { " --release" };
+        bail!(
+            "the group's binaries are not beside the bench ({}): missing {}. Build them with \
+             `cargo build{release} --bins -p {}` (same CARGO_TARGET_DIR; `cargo run` does it first): \
+             a package without a main.rs has no binary yet",
+            dir.display(),
+            missing.join(", "),
+            group_binaries().join(" -p ")
+        );
+    }
+
+    let mode_name = format!("{:?}", args.mode).to_lowercase();
+    let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+    let dir = args
+        .run_dir
+        .clone()
+        .unwrap_or_else(|| crate::default_json_path("x").with_file_name(format!("latency-{mode_name}-{stamp}")));
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let dir = dir.canonicalize()?;
+
+    // Files for the launcher.
+    let name = format!("bench-latency-{mode_name}");
+    // Start-up (devices, attach), the warm-up, the measurement and the stop.
+    let duration_s = args.first_scan_timeout_s.min(10.0) + args.warmup_seconds + args.seconds + 5.0;
+    let motion = if args.hold_still { Motion::Still } else { Motion::Drive };
+    let scenario = dir.join("scenario.toml");
+    std::fs::write(&scenario, world::scenario_toml(&name, duration_s, motion))?;
+    let out = dir.join("out");
+    let run_dir = out.join(&name);
+    let template_path = args.robot_config.clone().unwrap_or_else(world::default_robot_template);
+    let template = RobotConfig::load(&template_path)?;
+    let realtime = match args.mode {
+        Mode::Rt => Some(world::project_realtime(&world::default_systemd_dir(), &ROBOT_PROCESSES, machine.nproc)?),
+        _ => None,
+    };
+    let robot = world::bench_robot_config(
+        template,
+        run_dir.join("iox2"),
+        format!("{}{}_", crate::RUN_PREFIX, std::process::id()),
+        realtime.clone(),
+    );
+    let robot_path = dir.join("robot.toml");
+    std::fs::write(&robot_path, robot.to_toml())?;
+    let launch = dir.join("launch.toml");
+    std::fs::write(&launch, world::launch_toml(&scenario, &robot_path, &out))?;
+    let plan = LaunchPlan::load(&launch, None, None)?;
+    plan.check()?;
+    let cycle_ms = plan.robot.scanner.cycle_ms;
+
+    // The hog, bounded by its own timeout.
+    let total = Duration::from_secs_f64(duration_s + 60.0);
+    let mut hog = match args.mode {
+        Mode::Idle => None,
+        Mode::Hog | Mode::Rt => Some(Hog::start(&system::ensure_stress_ng()?, machine.nproc, total)?),
+    };
+    let hog_command = hog.as_ref().map(|h| h.command.clone());
+
+    let log_path = dir.join("launch.log");
+    let log = std::fs::File::create(&log_path)?;
+    tracing::info!(log = %log_path.display(), "starting tilt3d-launch");
+    let mut launcher = Command::new(sibling_binary("tilt3d-launch"))
+        .arg(&launch)
+        .stdin(Stdio::null())
+        .stdout(log.try_clone()?)
+        .stderr(log)
+        .spawn()
+        .context("starting tilt3d-launch")?;
+
+    let outcome = measure(args, &plan, &robot, realtime.as_ref(), &mut launcher, &mut hog, &mut warnings);
+
+    // Orderly stop: SIGINT is the launcher's Ctrl-C (stop in order, export, summary).
+    if !system::stop_child(&mut launcher, libc::SIGINT, Duration::from_secs(40)) {
+        warnings.push("tilt3d-launch did not stop within 40 s of SIGINT and was killed".into());
+    }
+    if let Some(h) = hog {
+        h.stop();
+    }
+    // The group and the bench's node are gone now.
+    crate::remove_run_shm(&robot.ipc.prefix);
+    let (collector, ended_early, processes) = outcome?;
+    let counts = collector.counts();
+    if counts.scans_seen == 0 {
+        bail!(
+            "the group published no ScanPacket ({}); see {}",
+            ended_early.as_deref().unwrap_or("no reason given"),
+            log_path.display()
+        );
+    }
+    let launcher_summary = std::fs::read_to_string(run_dir.join("summary.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
+    Ok(LatencyReport {
+        bench: "latency",
+        machine,
+        settings: LatencySettings {
+            mode: args.mode,
+            seconds: args.seconds,
+            warmup_seconds: args.warmup_seconds,
+            cycle_ms,
+            tolerance_ms: args.tolerance_ms,
+            motion: if args.hold_still { "still" } else { "back and forth, 4 m legs at 0.25 m/s" },
+            hog: hog_command,
+        },
+        group: GroupInfo {
+            run_dir: run_dir.display().to_string(),
+            launcher_log: log_path.display().to_string(),
+            ipc_root_path: robot.ipc.root_path.display().to_string(),
+            ipc_prefix: robot.ipc.prefix.clone(),
+            processes,
+            launcher_summary,
+        },
+        stages: collector.stages(),
+        counts,
+        ended_early,
+        warnings,
+    })
+}
+
+/// Scheduling of the group's processes; in `rt`, sets SCHED_FIFO from
+/// outside (as systemd would) on any robot process that did not set it
+/// itself, and on the simulator above them all.
+fn check_scheduling(
+    launcher_pid: u32,
+    realtime: Option<&RealtimeConfig>,
+    warnings: &mut Vec<String>,
+) -> Vec<ProcessScheduling> {
+    let mut out = Vec::new();
+    for (pid, comm) in system::children_of(launcher_pid) {
+        let role = comm.strip_prefix("tilt3d-").unwrap_or(&comm).to_string();
+        let Some(mut s) = system::scheduling_of(pid, &comm) else { continue };
+        if let Some(rt) = realtime {
+            let wanted = if role == "sim" {
+                // Above every robot process: the simulator is the hardware.
+                rt.fifo_priority.values().max().map(|p| (p + 10).min(99))
+            } else {
+                rt.fifo_priority.get(&role).copied()
+            };
+            if let Some(prio) = wanted {
+                if s.policy == "SCHED_FIFO" && s.priority == prio {
+                    s.set_by = "process";
+                } else {
+                    if role != "sim" {
+                        warnings.push(format!(
+                            "{comm} runs {} {} although [realtime] asks SCHED_FIFO {prio}: set from outside, as systemd does",
+                            s.policy, s.priority
+                        ));
+                    }
+                    let cpus = if role == "sim" { None } else { rt.cpus.get(&role).map(Vec::as_slice) };
+                    match system::set_fifo(pid, prio, cpus) {
+                        Ok(()) => {
+                            if let Some(again) = system::scheduling_of(pid, &comm) {
+                                s = again;
+                            }
+                            s.set_by = "bench";
+                        }
+                        Err(e) => warnings.push(format!("cannot set SCHED_FIFO on {comm}: {e}")),
+                    }
+                }
+            }
+        }
+        out.push(s);
+    }
+    out
+}
+
+type Measured = (StageCollector, Option<String>, Vec<ProcessScheduling>);
+
+fn measure(
+    args: &LatencyArgs,
+    plan: &LaunchPlan,
+    robot: &RobotConfig,
+    realtime: Option<&RealtimeConfig>,
+    launcher: &mut Child,
+    hog: &mut Option<Hog>,
+    warnings: &mut Vec<String>,
+) -> Result<Measured> {
+    let handed = wait_for_robot_toml(&plan.robot_config_path(), launcher, Duration::from_secs(30))?;
+    let ipc_cfg = if same_group(&handed.ipc, &robot.ipc) {
+        robot.ipc.clone()
+    } else {
+        warnings.push(format!(
+            "the launcher moved the group to {} / {}: following it",
+            handed.ipc.root_path.display(),
+            handed.ipc.prefix
+        ));
+        handed.ipc.clone()
+    };
+    let ipc = Ipc::new("bench", &ipc_cfg)?;
+    if let Some(rt) = realtime {
+        // The bench's subscriber is a consumer like the mapper: its settings.
+        let mine = RealtimeConfig {
+            enabled: true,
+            cpus: rt
+                .cpus
+                .get("mapper")
+                .map(|c| [("bench".to_string(), c.clone())].into_iter().collect())
+                .unwrap_or_default(),
+            fifo_priority: rt
+                .fifo_priority
+                .get("mapper")
+                .map(|&p| [("bench".to_string(), p)].into_iter().collect())
+                .unwrap_or_default(),
+            lock_memory: true,
+        };
+        let got = tilt3d_common::realtime::apply("bench", &mine);
+        if got.fifo_priority.is_none() {
+            warnings.push("the bench could not set SCHED_FIFO on itself".into());
+        }
+    }
+
+    let cycle_ns = u64::from(plan.robot.scanner.cycle_ms) * 1_000_000;
+    let tolerance_ns = (args.tolerance_ms * 1e6) as u64;
+    let sub = GroupSubscription::new(&ipc)?;
+    let launcher_pid = launcher.id();
+    let mut processes = Vec::new();
+    let mut alive = |_: &StageCollector| {
+        if matches!(launcher.try_wait(), Ok(Some(_))) {
+            return Tick::Stop("tilt3d-launch exited".into());
+        }
+        if hog.as_mut().is_some_and(|h| !h.running()) {
+            return Tick::Stop("stress-ng stopped".into());
+        }
+        Tick::Continue
+    };
+
+    // 1. The first scan: the group is up.
+    tracing::info!("waiting for the group's first scan");
+    let mut probe = StageCollector::new(cycle_ns, tolerance_ns, u64::MAX);
+    let deadline = Instant::now() + Duration::from_secs_f64(args.first_scan_timeout_s);
+    let mut ended_early = None;
+    while probe.counts().scans_seen == 0 && ended_early.is_none() {
+        if Instant::now() >= deadline {
+            ended_early =
+                Some(format!("no ScanPacket within {:.0} s of starting the group", args.first_scan_timeout_s));
+            break;
+        }
+        let slice = deadline.min(Instant::now() + Duration::from_millis(500));
+        match sub.collect(&ipc, &mut probe, slice, &mut alive)? {
+            CollectEnd::Done => {}
+            other => ended_early = Some(format!("{other:?} before the first scan")),
+        }
+    }
+    if ended_early.is_some() {
+        return Ok((probe, ended_early, processes));
+    }
+
+    // 2. Warm-up, then the measurement: only messages stamped after the
+    //    warm-up are recorded; the scheduling is checked half-way through it.
+    let warmup = Duration::from_secs_f64(args.warmup_seconds);
+    let mut collector = StageCollector::new(cycle_ns, tolerance_ns, monotonic_ns() + warmup.as_nanos() as u64);
+    let start = Instant::now();
+    tracing::info!(
+        warmup_s = args.warmup_seconds,
+        measure_s = args.seconds,
+        "first scan received: warming up, then measuring"
+    );
+    let phases = [(start + warmup / 2, true), (start + warmup + Duration::from_secs_f64(args.seconds), false)];
+    for (until, check) in phases {
+        match sub.collect(&ipc, &mut collector, until, &mut alive)? {
+            CollectEnd::Done => {}
+            CollectEnd::Stopped(why) => {
+                ended_early = Some(why);
+                break;
+            }
+            CollectEnd::Signalled => {
+                ended_early = Some("interrupted".into());
+                break;
+            }
+        }
+        if check {
+            processes = check_scheduling(launcher_pid, realtime, warnings);
+        }
+    }
+    if let Some(me) = system::scheduling_of(std::process::id(), "tilt3d-bench") {
+        processes.push(me);
+    }
+    Ok((collector, ended_early, processes))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args() -> LatencyArgs {
+        LatencyArgs {
+            seconds: 60.0,
+            mode: Mode::Idle,
+            warmup_seconds: 5.0,
+            tolerance_ms: 5.0,
+            hold_still: false,
+            robot_config: None,
+            run_dir: None,
+            no_build: true,
+            first_scan_timeout_s: 30.0,
+            json: None,
+        }
+    }
+
+    #[test]
+    fn argument_ranges_are_checked_and_named() {
+        assert!(args().validated().is_ok());
+        for (a, key) in [
+            (LatencyArgs { seconds: 0.0, ..args() }, "--seconds"),
+            (LatencyArgs { seconds: f64::INFINITY, ..args() }, "--seconds"),
+            (LatencyArgs { seconds: 4000.0, ..args() }, "--seconds"),
+            (LatencyArgs { warmup_seconds: -1.0, ..args() }, "--warmup-seconds"),
+            (LatencyArgs { tolerance_ms: 0.0, ..args() }, "--tolerance-ms"),
+            (LatencyArgs { first_scan_timeout_s: 0.5, ..args() }, "--first-scan-timeout-s"),
+        ] {
+            let e = a.validated().unwrap_err();
+            assert!(e.contains(key), "{e}");
+        }
+        assert!(LatencyArgs { warmup_seconds: 0.0, ..args() }.validated().is_ok());
+    }
+
+    #[test]
+    fn report_json_and_table() {
+        let c = StageCollector::new(40_000_000, 5_000_000, 0);
+        let report = LatencyReport {
+            bench: "latency",
+            machine: MachineInfo { nproc: 2, cpu_model: "X".into(), kernel: "6.1".into(), loadavg: [0.1, 0.2, 0.3] },
+            settings: LatencySettings {
+                mode: Mode::Rt,
+                seconds: 60.0,
+                warmup_seconds: 5.0,
+                cycle_ms: 40,
+                tolerance_ms: 5.0,
+                motion: "still",
+                hog: Some("stress-ng --cpu 2".into()),
+            },
+            group: GroupInfo {
+                run_dir: "/r".into(),
+                launcher_log: "/r/launch.log".into(),
+                ipc_root_path: "/r/iox2".into(),
+                ipc_prefix: "t3dbench_1_".into(),
+                processes: vec![ProcessScheduling {
+                    name: "tilt3d-scanner".into(),
+                    pid: 7,
+                    policy: "SCHED_FIFO".into(),
+                    priority: 60,
+                    cpus: vec![1],
+                    set_by: "process",
+                }],
+                launcher_summary: None,
+            },
+            stages: c.stages(),
+            counts: c.counts(),
+            ended_early: None,
+            warnings: vec!["w1".into()],
+        };
+        let j = serde_json::to_value(&report).unwrap();
+        assert_eq!(j["settings"]["mode"], "rt");
+        assert_eq!(j["machine"]["nproc"], 2);
+        let names: Vec<&str> = j["stages"].as_array().unwrap().iter().map(|s| s["name"].as_str().unwrap()).collect();
+        for want in ["scanner", "ipc_hop_scan", "mapper_tile", "mapper_verdict", "daf_delay", "cycle_jitter"] {
+            assert!(names.contains(&want), "{want} missing from {names:?}");
+        }
+        // percentiles sit beside the name (flattened), as in the transport JSON
+        assert!(j["stages"][0].get("p99_9_us").is_some());
+        assert_eq!(j["counts"]["missed_deadlines"], 0);
+        let t = format_table(&report);
+        assert!(t.contains("ipc_hop_scan") && t.contains("SCHED_FIFO") && t.contains("warning: w1"), "{t}");
+    }
+
+    #[test]
+    fn group_binaries_cover_the_launcher_and_every_process() {
+        let b = group_binaries();
+        assert!(b.contains(&"tilt3d-launch".to_string()) && b.contains(&"tilt3d-sim".to_string()));
+        for p in ROBOT_PROCESSES {
+            assert!(b.contains(&format!("tilt3d-{p}")), "{p}");
+        }
+    }
+}

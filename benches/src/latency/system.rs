@@ -1,0 +1,282 @@
+//! The operating-system side of a latency run: the CPU hog, the processes
+//! of the launched group and their scheduling.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use serde::Serialize;
+
+/// `comm` and parent pid of a /proc/<pid>/stat line. `comm` may contain
+/// spaces and parentheses, so it ends at the *last* `)`.
+pub fn parse_stat(text: &str) -> Option<(String, u32)> {
+    let open = text.find('(')?;
+    let close = text.rfind(')')?;
+    let comm = text.get(open + 1..close)?.to_string();
+    let mut rest = text.get(close + 1..)?.split_whitespace();
+    let _state = rest.next()?;
+    let ppid = rest.next()?.parse().ok()?;
+    Some((comm, ppid))
+}
+
+/// The program name of a /proc/<pid>/cmdline (NUL-separated argv): the file
+/// name of argv[0]. `comm` is cut at 15 bytes ("tilt3d-turntabl"), this is not.
+pub fn program_name(cmdline: &[u8]) -> Option<String> {
+    let argv0 = cmdline.split(|&b| b == 0).next().filter(|a| !a.is_empty())?;
+    let argv0 = std::str::from_utf8(argv0).ok()?;
+    Path::new(argv0).file_name().and_then(|n| n.to_str()).map(str::to_string)
+}
+
+/// The children of `parent` as (pid, program name).
+pub fn children_of(parent: u32) -> Vec<(u32, String)> {
+    let mut out = Vec::new();
+    let Ok(dir) = std::fs::read_dir("/proc") else { return out };
+    for entry in dir.flatten() {
+        let Some(pid) = entry.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else { continue };
+        if let Some((comm, ppid)) =
+            std::fs::read_to_string(entry.path().join("stat")).ok().as_deref().and_then(parse_stat)
+            && ppid == parent
+        {
+            let name =
+                std::fs::read(entry.path().join("cmdline")).ok().as_deref().and_then(program_name).unwrap_or(comm);
+            out.push((pid, name));
+        }
+    }
+    out.sort();
+    out
+}
+
+/// The thread ids of `pid`.
+fn threads_of(pid: u32) -> Vec<u32> {
+    std::fs::read_dir(format!("/proc/{pid}/task"))
+        .map(|d| d.flatten().filter_map(|e| e.file_name().to_str().and_then(|s| s.parse().ok())).collect())
+        .unwrap_or_default()
+}
+
+/// How a process is scheduled.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct ProcessScheduling {
+    pub name: String,
+    pub pid: u32,
+    /// `SCHED_OTHER`, `SCHED_FIFO`, `SCHED_RR`, `SCHED_BATCH`, `SCHED_IDLE` or the number.
+    pub policy: String,
+    pub priority: i32,
+    pub cpus: Vec<usize>,
+    /// Who set SCHED_FIFO / the affinity: "process" ([realtime] in its
+    /// config), "bench" (from outside, as systemd does), or "" (nobody).
+    pub set_by: &'static str,
+}
+
+pub fn policy_name(policy: i32) -> String {
+    match policy {
+        libc::SCHED_OTHER => "SCHED_OTHER".into(),
+        libc::SCHED_FIFO => "SCHED_FIFO".into(),
+        libc::SCHED_RR => "SCHED_RR".into(),
+        libc::SCHED_BATCH => "SCHED_BATCH".into(),
+        libc::SCHED_IDLE => "SCHED_IDLE".into(),
+        other => other.to_string(),
+    }
+}
+
+/// Reads the scheduling of `pid` (its main thread).
+pub fn scheduling_of(pid: u32, name: &str) -> Option<ProcessScheduling> {
+    let p = pid as libc::pid_t;
+    // SAFETY: plain syscalls on a pid; the out-parameters are valid and sized.
+    unsafe {
+        let policy = libc::sched_getscheduler(p);
+        if policy < 0 {
+            return None;
+        }
+        let mut param: libc::sched_param = std::mem::zeroed();
+        libc::sched_getparam(p, &mut param);
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        let mut cpus = Vec::new();
+        if libc::sched_getaffinity(p, std::mem::size_of::<libc::cpu_set_t>(), &mut set) == 0 {
+            for c in 0..libc::CPU_SETSIZE as usize {
+                if libc::CPU_ISSET(c, &set) {
+                    cpus.push(c);
+                }
+            }
+        }
+        Some(ProcessScheduling {
+            name: name.to_string(),
+            pid,
+            policy: policy_name(policy),
+            priority: param.sched_priority,
+            cpus,
+            set_by: "",
+        })
+    }
+}
+
+/// Sets SCHED_FIFO `priority` and, when given, the CPUs on every thread of
+/// `pid`, from outside, the way systemd's `CPUSchedulingPolicy=` and
+/// `CPUAffinity=` do for a deployed unit.
+pub fn set_fifo(pid: u32, priority: i32, cpus: Option<&[usize]>) -> Result<()> {
+    for tid in threads_of(pid) {
+        let t = tid as libc::pid_t;
+        // SAFETY: plain syscalls on a thread id with valid parameters.
+        unsafe {
+            if let Some(cpus) = cpus.filter(|c| !c.is_empty()) {
+                let mut set: libc::cpu_set_t = std::mem::zeroed();
+                for &c in cpus {
+                    libc::CPU_SET(c, &mut set);
+                }
+                if libc::sched_setaffinity(t, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
+                    bail!("sched_setaffinity({tid}, {cpus:?}): {}", std::io::Error::last_os_error());
+                }
+            }
+            let param = libc::sched_param { sched_priority: priority };
+            if libc::sched_setscheduler(t, libc::SCHED_FIFO, &param) != 0 {
+                bail!("sched_setscheduler({tid}, SCHED_FIFO {priority}): {}", std::io::Error::last_os_error());
+            }
+        }
+    }
+    Ok(())
+}
+
+/// `name` on PATH.
+pub fn find_on_path(name: &str) -> Option<PathBuf> {
+    std::env::var_os("PATH")
+        .map(|p| std::env::split_paths(&p).map(|d| d.join(name)).find(|c| c.is_file()))
+        .unwrap_or(None)
+}
+
+fn apt_get(args: &[&str]) -> bool {
+    tracing::info!("running apt-get {}", args.join(" "));
+    Command::new("apt-get")
+        .args(args)
+        .env("DEBIAN_FRONTEND", "noninteractive")
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .status()
+        .map(|s| s.success())
+        .unwrap_or(false)
+}
+
+/// stress-ng, installed with apt-get when missing (as root).
+pub fn ensure_stress_ng() -> Result<PathBuf> {
+    if let Some(p) = find_on_path("stress-ng") {
+        return Ok(p);
+    }
+    // SAFETY: geteuid has no preconditions.
+    let root = unsafe { libc::geteuid() } == 0;
+    if root {
+        tracing::warn!("stress-ng is not installed: installing it with apt-get");
+        if !apt_get(&["install", "-y", "-q", "stress-ng"]) {
+            let _ = apt_get(&["update", "-q"]);
+            let _ = apt_get(&["install", "-y", "-q", "stress-ng"]);
+        }
+        if let Some(p) = find_on_path("stress-ng") {
+            return Ok(p);
+        }
+    }
+    bail!(
+        "the hog and rt modes load both cores with stress-ng, which is not installed{}. \
+         Install it (apt-get install stress-ng) or run --mode idle",
+        if root {
+            " and `apt-get install -y stress-ng` failed"
+        } else {
+            " (and this is not root, so the bench cannot install it)"
+        }
+    )
+}
+
+/// The CPU hog: `stress-ng --cpu <n>` at normal priority, ended by its own
+/// `--timeout` even if the bench dies.
+pub struct Hog {
+    child: Child,
+    pub command: String,
+}
+
+impl Hog {
+    pub fn start(stress_ng: &Path, cpus: usize, timeout: Duration) -> Result<Self> {
+        let args = [
+            "--cpu".to_string(),
+            cpus.to_string(),
+            "--timeout".into(),
+            format!("{}s", timeout.as_secs().max(1)),
+            "--quiet".into(),
+        ];
+        let child = Command::new(stress_ng)
+            .args(&args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .spawn()
+            .with_context(|| format!("starting {}", stress_ng.display()))?;
+        Ok(Self { child, command: format!("stress-ng {}", args.join(" ")) })
+    }
+
+    /// Whether it still runs.
+    pub fn running(&mut self) -> bool {
+        matches!(self.child.try_wait(), Ok(None))
+    }
+
+    /// SIGTERM (stress-ng stops its workers), then SIGKILL after 5 s.
+    pub fn stop(mut self) {
+        stop_child(&mut self.child, libc::SIGTERM, Duration::from_secs(5));
+    }
+}
+
+/// Sends `signal` to our child, waits up to `grace`, then kills it. Returns
+/// whether it exited within the grace period.
+pub fn stop_child(child: &mut Child, signal: i32, grace: Duration) -> bool {
+    if let Ok(Some(_)) = child.try_wait() {
+        return true;
+    }
+    // SAFETY: kill on the pid of a child we spawned and have not reaped.
+    unsafe { libc::kill(child.id() as libc::pid_t, signal) };
+    let start = Instant::now();
+    while start.elapsed() < grace {
+        if let Ok(Some(_)) = child.try_wait() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    false
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stat_lines_with_awkward_names() {
+        assert_eq!(parse_stat("1234 (tilt3d-scanner) S 1200 1234 1200 0 -1"), Some(("tilt3d-scanner".into(), 1200)));
+        assert_eq!(parse_stat("77 (a) b (c)) R 5 77 77"), Some(("a) b (c)".into(), 5)));
+        assert_eq!(parse_stat("garbage"), None);
+        assert_eq!(parse_stat("1 (x) S notanumber"), None);
+    }
+
+    #[test]
+    fn program_name_from_cmdline() {
+        assert_eq!(
+            program_name(b"/work/target/release/tilt3d-turntable\0--config\0/r/robot.toml\0").as_deref(),
+            Some("tilt3d-turntable")
+        );
+        assert_eq!(program_name(b"stress-ng\0--cpu\0").as_deref(), Some("stress-ng"));
+        assert_eq!(program_name(b""), None);
+        assert_eq!(program_name(b"\0x"), None);
+    }
+
+    #[test]
+    fn this_process_is_found_and_read() {
+        let me = std::process::id();
+        let stat = std::fs::read_to_string(format!("/proc/{me}/stat")).unwrap();
+        let (_, ppid) = parse_stat(&stat).unwrap();
+        assert!(children_of(ppid).iter().any(|(p, _)| *p == me));
+        let s = scheduling_of(me, "me").unwrap();
+        assert_eq!(s.pid, me);
+        assert!(!s.cpus.is_empty());
+        assert!(s.policy.starts_with("SCHED_"), "{}", s.policy);
+    }
+
+    #[test]
+    fn policy_names() {
+        assert_eq!(policy_name(libc::SCHED_FIFO), "SCHED_FIFO");
+        assert_eq!(policy_name(99), "99");
+    }
+}

@@ -1,0 +1,265 @@
+//! The mapper's IPC loop. One wake-up per scan: the WaitSet sleeps on the
+//! scan listener (with a deadline of `ipc.deadline_ms`); when it fires, the
+//! turntable and pose samples the scan needs are already queued, so they are
+//! drained first, then every queued scan in order.
+
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use iceoryx2::prelude::CallbackProgression;
+use tilt3d_common::clock::monotonic_ns;
+use tilt3d_common::config::RobotConfig;
+use tilt3d_common::heartbeat::HeartbeatPublisher;
+use tilt3d_common::ipc::Ipc;
+use tilt3d_common::stats::LatencyHistogram;
+use tilt3d_mapper::{BeamLog, Mapper};
+use tilt3d_shared_types::{FlatnessVerdict, GridTile, PoseStamped, ScanPacket, TurntableState, services};
+
+use crate::resume::{self, ResumePoint};
+
+pub struct Options {
+    pub beam_log_scans: usize,
+    pub fresh: bool,
+}
+
+/// Overload policy (issue 7): a scan whose processing exceeds the cycle
+/// budget switches the mapper to degraded mode (far-cell smoothing deferred,
+/// the front strip always computed) until a scan fits in half the budget.
+struct Overload {
+    budget_ns: u64,
+    overruns: u64,
+}
+
+impl Overload {
+    fn after_scan(&mut self, mapper: &mut Mapper, took_ns: u64, backlog: usize) {
+        if took_ns > self.budget_ns || backlog > 1 {
+            if took_ns > self.budget_ns {
+                self.overruns += 1;
+            }
+            if !mapper.is_degraded() {
+                tracing::warn!(took_ms = took_ns as f64 * 1e-6, backlog, "cycle overrun: degrading (far-cell smoothing deferred)");
+            }
+            mapper.set_degraded(true);
+        } else if mapper.is_degraded() && took_ns < self.budget_ns / 2 {
+            tracing::info!("load back within budget: full smoothing again");
+            mapper.set_degraded(false);
+        }
+    }
+}
+
+pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
+    let ipc = Ipc::new("mapper", &cfg.ipc)?;
+    let scans = ipc.consumer::<ScanPacket>(services::SCAN)?;
+    let table = ipc.consumer::<TurntableState>(services::TURNTABLE_STATE)?;
+    let poses = ipc.consumer::<PoseStamped>(services::POSE)?;
+    let mut tiles = ipc.producer::<GridTile>(services::MAP_TILE)?;
+    let mut verdicts = ipc.producer::<FlatnessVerdict>(services::FLATNESS)?;
+    let mut heartbeat = HeartbeatPublisher::new(&ipc)?;
+
+    let mut mapper = Mapper::new(cfg)?;
+    let ckpt_path = cfg.mapper.checkpoint_path.clone();
+    let mut resume_at = ResumePoint::default();
+    if !opts.fresh && ckpt_path.exists() {
+        match resume::load(&mut mapper, &ckpt_path) {
+            Ok(at) => {
+                resume_at = at;
+                tracing::info!(checkpoint = %ckpt_path.display(), last_seq = at.last_seq, "resumed from checkpoint");
+            }
+            Err(e) => tracing::error!(error = %format!("{e:#}"), "checkpoint unusable: starting with an empty map"),
+        }
+    }
+    let mut beam_log = (opts.beam_log_scans > 0).then(BeamLog::new);
+
+    let waitset = ipc.waitset()?;
+    let deadline = Duration::from_millis(cfg.ipc.deadline_ms);
+    let guard = waitset.attach_deadline(scans.listener(), deadline).context("attaching the scan listener")?;
+
+    let mut latency = LatencyHistogram::new();
+    let mut overload = Overload { budget_ns: (cfg.mapper.cycle_budget_ms * 1e6) as u64, overruns: 0 };
+    let checkpoint_period = Duration::from_secs_f64(cfg.mapper.checkpoint_period_s);
+    let mut last_checkpoint = Instant::now();
+    let (mut tile_seq, mut verdict_seq) = (0u64, 0u64);
+    let (mut skipped_replayed, mut missed_deadlines, mut producer_restarts) = (0u64, 0u64, 0u64);
+    let (mut tile_known, mut tile_obstacles) = (0u64, 0u64);
+    let mut last_done = resume_at;
+    let mut scan_batch: Vec<ScanPacket> = Vec::with_capacity(cfg.ipc.scan_history + 4);
+
+    tracing::info!(deadline_ms = cfg.ipc.deadline_ms, "mapper running: waiting for scans");
+    loop {
+        let mut woke_by_scan = false;
+        let mut missed = false;
+        let result = waitset.wait_and_process_once_with_timeout(
+            |id| {
+                if id.has_event_from(&guard) {
+                    woke_by_scan = true;
+                }
+                if id.has_missed_deadline(&guard) {
+                    missed = true;
+                }
+                CallbackProgression::Continue
+            },
+            deadline * 2,
+        );
+        match result {
+            Ok(iceoryx2::waitset::WaitSetRunResult::TerminationRequest | iceoryx2::waitset::WaitSetRunResult::Interrupt) => break,
+            Ok(_) => {}
+            Err(e) => {
+                tracing::error!(error = ?e, "waitset failed");
+                break;
+            }
+        }
+        let events = scans.take_events();
+        if events.producer_dead || events.producer_created {
+            producer_restarts += 1;
+            tracing::warn!(dead = events.producer_dead, created = events.producer_created, "scanner restarted: its sequence starts over");
+        }
+        if missed && !woke_by_scan {
+            missed_deadlines += 1;
+            tracing::warn!(deadline_ms = cfg.ipc.deadline_ms, "no scan within the deadline: checking for dead processes");
+            ipc.cleanup_dead_nodes();
+        }
+
+        // State first: every beam of the queued scans is then inside the
+        // histories (the scanner publishes a scan ~15 ms after its last beam).
+        table.drain(|s| {
+            let _ = mapper.push_turntable(s);
+        })?;
+        poses.drain(|p| {
+            let _ = mapper.push_pose(p);
+        })?;
+        scan_batch.clear();
+        scans.drain(|s| {
+            if scan_batch.len() < scan_batch.capacity() {
+                scan_batch.push(*s);
+            }
+        })?;
+
+        let backlog = scan_batch.len();
+        for scan in &scan_batch {
+            // A restarted mapper receives the scanner's history: skip what
+            // its checkpoint already holds.
+            if scan.host_receive_stamp_ns <= resume_at.last_receive_stamp_ns {
+                skipped_replayed += 1;
+                continue;
+            }
+            let t0 = monotonic_ns();
+            if let Some(report) = mapper.process_scan(scan)
+                && let Some(log) = beam_log.as_mut()
+                && log.rows() < opts.beam_log_scans
+            {
+                let _ = log.push(report);
+            }
+            last_done = ResumePoint { last_receive_stamp_ns: scan.host_receive_stamp_ns, last_seq: scan.seq };
+            let now = monotonic_ns();
+            mapper.forget(now);
+            tiles.publish_with(|t| {
+                if mapper.fill_local_tile(t) {
+                    tile_known = t.elevation_steps.iter().filter(|&&e| e != tilt3d_shared_types::ELEVATION_UNKNOWN).count() as u64;
+                    tile_obstacles = t.obstacle.iter().filter(|&&o| o >= 1).count() as u64;
+                }
+                t.seq = tile_seq;
+                t.stamp_ns = monotonic_ns();
+                // The tile completes the scan that just arrived (its receive stamp).
+                t.scan_seq = scan.seq;
+                t.scan_receive_stamp_ns = scan.host_receive_stamp_ns;
+            })?;
+            tile_seq += 1;
+            let mut v = mapper.front_strip_verdict();
+            v.seq = verdict_seq;
+            v.scan_seq = scan.seq;
+            v.scan_receive_stamp_ns = scan.host_receive_stamp_ns;
+            v.stamp_ns = monotonic_ns();
+            verdicts.publish(&v)?;
+            verdict_seq += 1;
+            latency.record_ns(v.stamp_ns.saturating_sub(scan.host_receive_stamp_ns));
+            overload.after_scan(&mut mapper, monotonic_ns() - t0, backlog);
+        }
+        if missed && !woke_by_scan {
+            // No scan: navigation still gets a verdict every deadline (it
+            // reads "unknown" for ground it has no data for).
+            let mut v = mapper.front_strip_verdict();
+            v.seq = verdict_seq;
+            v.stamp_ns = monotonic_ns();
+            verdicts.publish(&v)?;
+            verdict_seq += 1;
+        }
+
+        if last_checkpoint.elapsed() >= checkpoint_period {
+            last_checkpoint = Instant::now();
+            if let Err(e) = resume::save(&mapper, last_done, &ckpt_path) {
+                tracing::error!(error = %format!("{e:#}"), "checkpoint failed");
+            }
+        }
+        if tilt3d_common::signals::take_usr1() {
+            write_export(&mapper, cfg, beam_log.as_ref(), &latency);
+        }
+        let c = *mapper.counters();
+        let lat = latency.summary();
+        heartbeat.tick(&[
+            ("scans", c.scans_processed),
+            ("scans_received", c.scans_received),
+            ("cells", tile_known),
+            ("obstacle_cells", tile_obstacles),
+            ("latency_p50_us", lat.p50_us),
+            ("latency_p99_us", lat.p99_us),
+            ("latency_max_us", lat.max_us),
+            ("dropped_state", c.beams_state_missing),
+            ("daf_rejected", c.beams_daf_rejected),
+            ("seq_breaks", c.seq_breaks),
+            ("bad_packets", c.bad_packets),
+            ("overruns", overload.overruns),
+            ("degraded_scans", c.degraded_scans),
+            ("missed_deadlines", missed_deadlines),
+            ("producer_restarts", producer_restarts),
+            ("replay_skipped", skipped_replayed),
+        ])?;
+    }
+
+    tracing::info!("stopping: last scan, checkpoint, map export");
+    if let Some(report) = mapper.flush()
+        && let Some(log) = beam_log.as_mut()
+        && log.rows() < opts.beam_log_scans
+    {
+        let _ = log.push(report);
+    }
+    if let Err(e) = resume::save(&mapper, last_done, &ckpt_path) {
+        tracing::error!(error = %format!("{e:#}"), "final checkpoint failed");
+    }
+    write_export(&mapper, cfg, beam_log.as_ref(), &latency);
+    Ok(())
+}
+
+fn write_export(mapper: &Mapper, cfg: &RobotConfig, beams: Option<&BeamLog>, latency: &LatencyHistogram) {
+    let dir = &cfg.mapper.export_dir;
+    let stamp = monotonic_ns();
+    if let Err(e) = mapper.export_map(dir, stamp) {
+        tracing::error!(dir = %dir.display(), error = %e, "map export failed");
+        return;
+    }
+    if let Some(log) = beams
+        && let Err(e) = log.write(dir)
+    {
+        tracing::error!(dir = %dir.display(), error = %e, "beam decisions export failed");
+    }
+    let c = mapper.counters();
+    let stats = format!(
+        "{{\n  \"latency_receive_to_publish_us\": {},\n  \"scans_received\": {},\n  \"scans_processed\": {},\n  \
+         \"beams_used\": {},\n  \"beams_no_echo\": {},\n  \"beams_daf_rejected\": {},\n  \"beams_unused\": {},\n  \
+         \"beams_state_missing\": {},\n  \"seq_breaks\": {},\n  \"bad_packets\": {},\n  \"degraded_scans\": {}\n}}\n",
+        latency.summary().to_json(),
+        c.scans_received,
+        c.scans_processed,
+        c.beams_used,
+        c.beams_no_echo,
+        c.beams_daf_rejected,
+        c.beams_unused,
+        c.beams_state_missing,
+        c.seq_breaks,
+        c.bad_packets,
+        c.degraded_scans
+    );
+    if let Err(e) = std::fs::write(dir.join("mapper_stats.json"), stats) {
+        tracing::error!(error = %e, "writing mapper_stats.json failed");
+    }
+    tracing::info!(dir = %dir.display(), "map export written");
+}

@@ -1,0 +1,180 @@
+//! Versioned checkpoint of the sparse grid: the stored layers (cell height,
+//! observation count, obstacle memory) of every chunk that holds any; the
+//! derived layers (median, Eq. 12 sums, smoothed heights) are rebuilt on
+//! load, so a checkpoint cannot carry inconsistent sums.
+//!
+//! Layout (little-endian):
+//! `b"T3DMAPCK"`, version u32 (= 1), cell_m f64, height_step_m f64,
+//! chunk_side u32, chunk_count u32, then per chunk cm i32, cn i32,
+//! side² × f32 heights (NaN unknown), side² × u8 counts, side² × i8 memory;
+//! finally an FNV-1a 64 checksum of everything before it.
+
+use std::io::Write;
+use std::path::Path;
+
+use crate::MapperError;
+use crate::grid::ElevationGrid;
+
+const MAGIC: &[u8; 8] = b"T3DMAPCK";
+pub const CHECKPOINT_VERSION: u32 = 1;
+const HEADER_BYTES: usize = 8 + 4 + 8 + 8 + 4 + 4;
+
+/// Why a checkpoint could not be read.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CheckpointError {
+    #[error("not a tilt3d map checkpoint (bad magic)")]
+    BadMagic,
+    #[error("checkpoint version {found} is not supported (this build reads {CHECKPOINT_VERSION})")]
+    Version { found: u32 },
+    #[error("checkpoint truncated: {got} bytes, at least {expected} needed")]
+    Truncated { expected: usize, got: usize },
+    #[error("checkpoint corrupt: checksum {found:#018x}, computed {computed:#018x}")]
+    Checksum { found: u64, computed: u64 },
+    #[error("checkpoint made with {what} = {found}, this mapper uses {expected}")]
+    Mismatch { what: &'static str, found: String, expected: String },
+    #[error("checkpoint has {extra} bytes after its last chunk")]
+    TrailingBytes { extra: usize },
+}
+
+fn fnv1a(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x100_0000_01b3);
+    }
+    h
+}
+
+/// The checkpoint image of `grid`.
+pub fn encode(grid: &ElevationGrid) -> Vec<u8> {
+    let side = grid.chunk_side() as usize;
+    let cells = side * side;
+    let chunks: Vec<_> = grid
+        .stored_chunks()
+        .iter()
+        .filter(|c| c.est.iter().any(|v| !v.is_nan()) || c.obstacle.iter().any(|&o| o >= 0))
+        .collect();
+    let mut out = Vec::with_capacity(HEADER_BYTES + chunks.len() * (8 + cells * 6) + 8);
+    out.extend_from_slice(MAGIC);
+    out.extend_from_slice(&CHECKPOINT_VERSION.to_le_bytes());
+    out.extend_from_slice(&grid.cell_m().to_le_bytes());
+    out.extend_from_slice(&grid.config().height_step_m.to_le_bytes());
+    out.extend_from_slice(&(side as u32).to_le_bytes());
+    out.extend_from_slice(&(chunks.len() as u32).to_le_bytes());
+    for c in chunks {
+        out.extend_from_slice(&c.cm.to_le_bytes());
+        out.extend_from_slice(&c.cn.to_le_bytes());
+        for v in c.est.iter() {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+        out.extend_from_slice(&c.n_obs);
+        out.extend_from_slice(bytemuck::cast_slice(&c.obstacle));
+    }
+    let sum = fnv1a(&out);
+    out.extend_from_slice(&sum.to_le_bytes());
+    out
+}
+
+fn u32_at(b: &[u8], at: usize) -> u32 {
+    u32::from_le_bytes(b[at..at + 4].try_into().expect("4 bytes"))
+}
+
+fn f64_at(b: &[u8], at: usize) -> f64 {
+    f64::from_le_bytes(b[at..at + 8].try_into().expect("8 bytes"))
+}
+
+/// Restores a checkpoint into an empty `grid` built with the same cell size,
+/// height step and chunk side.
+pub fn decode_into(bytes: &[u8], grid: &mut ElevationGrid) -> Result<(), CheckpointError> {
+    if bytes.len() < 8 || &bytes[..8] != MAGIC {
+        return Err(if bytes.len() < 8 && MAGIC.starts_with(bytes) {
+            CheckpointError::Truncated { expected: HEADER_BYTES + 8, got: bytes.len() }
+        } else {
+            CheckpointError::BadMagic
+        });
+    }
+    if bytes.len() < 12 {
+        return Err(CheckpointError::Truncated { expected: HEADER_BYTES + 8, got: bytes.len() });
+    }
+    let version = u32_at(bytes, 8);
+    if version != CHECKPOINT_VERSION {
+        return Err(CheckpointError::Version { found: version });
+    }
+    if bytes.len() < HEADER_BYTES + 8 {
+        return Err(CheckpointError::Truncated { expected: HEADER_BYTES + 8, got: bytes.len() });
+    }
+    let side = u32_at(bytes, 28) as usize;
+    let count = u32_at(bytes, 32) as usize;
+    let cells = side.saturating_mul(side);
+    let per_chunk = 8usize.saturating_add(cells.saturating_mul(6));
+    let expected = HEADER_BYTES.saturating_add(count.saturating_mul(per_chunk)).saturating_add(8);
+    if bytes.len() < expected {
+        return Err(CheckpointError::Truncated { expected, got: bytes.len() });
+    }
+    if bytes.len() > expected {
+        return Err(CheckpointError::TrailingBytes { extra: bytes.len() - expected });
+    }
+    let body = &bytes[..expected - 8];
+    let found = u64::from_le_bytes(bytes[expected - 8..].try_into().expect("8 bytes"));
+    let computed = fnv1a(body);
+    if found != computed {
+        return Err(CheckpointError::Checksum { found, computed });
+    }
+    let cell_m = f64_at(bytes, 12);
+    let step_m = f64_at(bytes, 20);
+    if cell_m != grid.cell_m() {
+        return Err(CheckpointError::Mismatch {
+            what: "grid.cell_m",
+            found: cell_m.to_string(),
+            expected: grid.cell_m().to_string(),
+        });
+    }
+    if step_m != grid.config().height_step_m {
+        return Err(CheckpointError::Mismatch {
+            what: "grid.height_step_m",
+            found: step_m.to_string(),
+            expected: grid.config().height_step_m.to_string(),
+        });
+    }
+    if side != grid.chunk_side() as usize {
+        return Err(CheckpointError::Mismatch {
+            what: "grid.chunk_cells",
+            found: side.to_string(),
+            expected: grid.chunk_side().to_string(),
+        });
+    }
+    let mut at = HEADER_BYTES;
+    let mut est = vec![0f32; cells];
+    for _ in 0..count {
+        let cm = u32_at(bytes, at) as i32;
+        let cn = u32_at(bytes, at + 4) as i32;
+        at += 8;
+        for (k, v) in est.iter_mut().enumerate() {
+            *v = f32::from_le_bytes(bytes[at + 4 * k..at + 4 * k + 4].try_into().expect("4 bytes"));
+        }
+        at += 4 * cells;
+        let n_obs = &bytes[at..at + cells];
+        at += cells;
+        let obstacle: &[i8] = bytemuck::cast_slice(&bytes[at..at + cells]);
+        at += cells;
+        grid.restore_chunk(cm, cn, &est, n_obs, obstacle);
+    }
+    grid.rebuild_derived();
+    Ok(())
+}
+
+/// Writes `grid`'s checkpoint to `path` atomically (temp file + rename).
+pub fn save(grid: &ElevationGrid, path: &Path) -> Result<(), MapperError> {
+    let bytes = encode(grid);
+    let tmp = path.with_extension("tmp");
+    let io = |p: &Path| {
+        let p = p.to_path_buf();
+        move |e| MapperError::Io { path: p, source: e }
+    };
+    let mut f = std::fs::File::create(&tmp).map_err(io(&tmp))?;
+    f.write_all(&bytes).map_err(io(&tmp))?;
+    f.sync_all().map_err(io(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(io(path))?;
+    tracing::info!(path = %path.display(), bytes = bytes.len(), chunks = grid.chunk_count(), "map checkpoint written");
+    Ok(())
+}

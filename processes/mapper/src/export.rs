@@ -1,0 +1,185 @@
+//! The file contracts of interfaces.md: the map export directory
+//! (`elevation.npy`, `obstacle.npy`, `meta.json`) and the per-beam decision
+//! files (`beams_seq.npy`, `beams_range_cm.npy`, `beams_decision.npy`),
+//! with readers for tests and tools.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::MapperError;
+use crate::flatness::PlanarPose;
+use crate::grid::ElevationGrid;
+use crate::npy;
+use crate::pipeline::ScanReport;
+
+/// `meta.json` of a map export, keys exactly as interfaces.md lists them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MapMeta {
+    pub m0: i64,
+    pub n0: i64,
+    pub cell_m: f64,
+    pub height_step_m: f64,
+    pub frame: String,
+    pub stamp_ns: u64,
+    /// [x_m, y_m, heading_deg]
+    pub robot: [f64; 3],
+}
+
+/// A map export read back.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MapExport {
+    pub meta: MapMeta,
+    pub rows: usize,
+    pub cols: usize,
+    /// Row-major (M, N), metres, NaN unknown.
+    pub elevation_m: Vec<f32>,
+    /// Row-major (M, N), −1 unknown, 0 free, 1..9 obstacle.
+    pub obstacle: Vec<i8>,
+}
+
+impl MapExport {
+    /// Elevation of grid cell (m, n), if inside the export and known.
+    pub fn elevation_at(&self, m: i64, n: i64) -> Option<f32> {
+        let (a, b) = (m - self.meta.m0, n - self.meta.n0);
+        if a < 0 || b < 0 || a as usize >= self.rows || b as usize >= self.cols {
+            return None;
+        }
+        let v = self.elevation_m[a as usize * self.cols + b as usize];
+        (!v.is_nan()).then_some(v)
+    }
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> MapperError + '_ {
+    move |e| MapperError::Io { path: path.to_path_buf(), source: e }
+}
+
+/// Writes the map export of `grid` into `dir` (created if missing): the
+/// bounding box of every cell with a known height or obstacle memory.
+pub fn write_map_export(
+    grid: &ElevationGrid,
+    dir: &Path,
+    stamp_ns: u64,
+    robot: &PlanarPose,
+) -> Result<(), MapperError> {
+    std::fs::create_dir_all(dir).map_err(io(dir))?;
+    let (m0, n0, rows, cols) = grid.known_extent_cells().unwrap_or((0, 0, 0, 0));
+    let mut elevation = vec![f32::NAN; rows * cols];
+    let mut obstacle = vec![tilt3d_shared_types::OBSTACLE_UNKNOWN; rows * cols];
+    let zero_blind = grid.smoothing.blind_area == tilt3d_config::BlindAreaPolicy::Zero;
+    grid.for_rect(m0, n0, rows, cols, |a, b, c, l| {
+        let mut z = c.smooth[l];
+        if z.is_nan() && zero_blind {
+            z = 0.0;
+        }
+        elevation[a * cols + b] = z;
+        obstacle[a * cols + b] = c.obstacle[l];
+    });
+    npy::write(&dir.join("elevation.npy"), &[rows, cols], &elevation)?;
+    npy::write(&dir.join("obstacle.npy"), &[rows, cols], &obstacle)?;
+    let meta = MapMeta {
+        m0: i64::from(m0),
+        n0: i64::from(n0),
+        cell_m: grid.cell_m(),
+        height_step_m: grid.config().height_step_m,
+        frame: "world".to_string(),
+        stamp_ns,
+        robot: [robot.x_m, robot.y_m, robot.heading_deg],
+    };
+    let text = serde_json::to_string_pretty(&meta)
+        .map_err(|e| MapperError::Json { path: dir.join("meta.json"), message: e.to_string() })?;
+    let p = dir.join("meta.json");
+    std::fs::write(&p, text).map_err(io(&p))?;
+    tracing::info!(dir = %dir.display(), rows, cols, m0, n0, "map export written");
+    Ok(())
+}
+
+/// Reads a map export directory back, checking the arrays agree.
+pub fn read_map_export(dir: &Path) -> Result<MapExport, MapperError> {
+    let p = dir.join("meta.json");
+    let text = std::fs::read_to_string(&p).map_err(io(&p))?;
+    let meta: MapMeta =
+        serde_json::from_str(&text).map_err(|e| MapperError::Json { path: p.clone(), message: e.to_string() })?;
+    let e = npy::read::<f32>(&dir.join("elevation.npy"))?;
+    let o = npy::read::<i8>(&dir.join("obstacle.npy"))?;
+    if e.shape.len() != 2 || e.shape != o.shape {
+        return Err(MapperError::Export {
+            path: dir.to_path_buf(),
+            message: format!("elevation shape {:?} vs obstacle shape {:?}", e.shape, o.shape),
+        });
+    }
+    Ok(MapExport { meta, rows: e.shape[0], cols: e.shape[1], elevation_m: e.data, obstacle: o.data })
+}
+
+/// Per-scan beam decisions accumulated over a run (one row per scan that
+/// reached the mapper, in scan order). Appending grows vectors: this is
+/// run-recording, outside the mapper's per-scan hot path.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct BeamLog {
+    pub width: usize,
+    pub seq: Vec<u32>,
+    pub range_cm: Vec<u16>,
+    pub decision: Vec<u8>,
+}
+
+impl BeamLog {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    pub fn rows(&self) -> usize {
+        self.seq.len()
+    }
+
+    /// Appends a report's row. Every row must have the same beam count
+    /// (361 at 0.5°); a different one is an error naming both counts.
+    pub fn push(&mut self, r: &ScanReport) -> Result<(), MapperError> {
+        if self.seq.is_empty() {
+            self.width = r.value_count;
+        } else if r.value_count != self.width {
+            return Err(MapperError::BeamLogWidth { seq: r.seq, expected: self.width, got: r.value_count });
+        }
+        // beams_seq.npy is uint32 (interfaces.md): the wire seq modulo 2³².
+        self.seq.push(r.seq as u32);
+        self.range_cm.extend_from_slice(r.ranges());
+        self.decision.extend_from_slice(r.decisions());
+        Ok(())
+    }
+
+    /// Writes the three beam files into `dir` (created if missing).
+    pub fn write(&self, dir: &Path) -> Result<(), MapperError> {
+        std::fs::create_dir_all(dir).map_err(io(dir))?;
+        let s = self.rows();
+        let w = if s == 0 { 361 } else { self.width };
+        npy::write(&dir.join("beams_seq.npy"), &[s], &self.seq)?;
+        npy::write(&dir.join("beams_range_cm.npy"), &[s, w], &self.range_cm)?;
+        npy::write(&dir.join("beams_decision.npy"), &[s, w], &self.decision)?;
+        Ok(())
+    }
+
+    /// Reads the three beam files back, checking their shapes agree.
+    pub fn read(dir: &Path) -> Result<Self, MapperError> {
+        let seq = npy::read::<u32>(&dir.join("beams_seq.npy"))?;
+        let range = npy::read::<u16>(&dir.join("beams_range_cm.npy"))?;
+        let dec = npy::read::<u8>(&dir.join("beams_decision.npy"))?;
+        let ok = seq.shape.len() == 1
+            && range.shape.len() == 2
+            && range.shape == dec.shape
+            && range.shape[0] == seq.shape[0];
+        if !ok {
+            return Err(MapperError::Export {
+                path: dir.to_path_buf(),
+                message: format!(
+                    "beam file shapes disagree: seq {:?}, range {:?}, decision {:?}",
+                    seq.shape, range.shape, dec.shape
+                ),
+            });
+        }
+        Ok(Self { width: range.shape[1], seq: seq.data, range_cm: range.data, decision: dec.data })
+    }
+}
+
+/// The export paths of a run directory (for tools).
+pub fn export_files(dir: &Path) -> [PathBuf; 3] {
+    [dir.join("elevation.npy"), dir.join("obstacle.npy"), dir.join("meta.json")]
+}

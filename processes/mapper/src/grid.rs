@@ -1,0 +1,1158 @@
+//! The sparse elevation grid (system.md §5, Eq. 8) with its per-scan update:
+//! cell heights → median → Gaussian smoothing and hole filling (Eq. 12) →
+//! gradient (Eq. 13) → obstacle memory (Eq. 14).
+//!
+//! **Indexing (Eq. 8).** m = ⌊x / cell⌋, n = ⌊y / cell⌋ with floor, not the
+//! original's truncation (which makes the cells at the axes twice as wide):
+//! x = −0.01 m is cell −1. Heights quantise as ⌊z / step⌋ (2 cm steps) for
+//! the map's representation; the unquantised height is kept too, and
+//! flatness is judged on it (system.md §9). Unknown is a distinct state
+//! (NaN inside, [`ELEVATION_UNKNOWN`](tilt3d_shared_types::ELEVATION_UNKNOWN)
+//! / NaN / −1 outside), never height 0.
+//!
+//! **Storage.** Square chunks of `chunk_cells`² cells (a power of two, so the
+//! chunk of a cell is an arithmetic shift, correct for negatives), allocated
+//! when a point or a smoothing sum first lands in them: memory grows with the
+//! explored area. Chunks live in an arena indexed by a hash map of chunk
+//! coordinates, fronted by a small direct-mapped cache; a scan touches a few
+//! chunks, so its cost does not depend on how many exist.
+//!
+//! **How points combine in a cell.** Within one scan the points falling in a
+//! cell form one observation: their mean if they spread by at most
+//! `replace_threshold_m` (one surface: averaging removes noise), else their
+//! maximum (a vertical face or an edge inside the cell: an elevation map
+//! keeps the top). Across scans the cell height is a running mean of
+//! consistent observations (count capped at `max_averaged_observations`,
+//! so it keeps tracking); an observation more than `replace_threshold_m`
+//! from the estimate *replaces* it: the scene changed. That is how a moving
+//! obstacle that left a cell stops occupying it: the floor seen there again
+//! on the next scan replaces the obstacle's height, the gradient drops and
+//! Eq. 14 resets the obstacle memory to 0 in the same scan.
+//!
+//! **Which cells a scan recomputes.** Cells whose height changed (touched),
+//! their median window, the Gaussian window of every changed median (the
+//! sums are incremental, see [`crate::smoothing`]); the gradient and the
+//! obstacle memory are updated on every cell whose smoothed height was
+//! recomputed: that is this scan's observation of those cells (Eq. 14).
+
+use std::cell::Cell;
+use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
+
+use tilt3d_config::{BlindAreaPolicy, FlatnessConfig, GridConfig, SmoothingConfig};
+
+use crate::flatness::obstacle_update;
+use crate::smoothing::{GaussianKernel, MAX_MEDIAN_WINDOW, median_in_place};
+
+/// Eq. 8 with floor: the index of coordinate `v_m` in cells of `cell_m`.
+/// `None` when the result does not fit (non-finite or absurdly far).
+pub fn cell_index(v_m: f64, cell_m: f64) -> Option<i32> {
+    let q = v_m / cell_m;
+    // |q| < 2³⁰ fits i32 with room for windows.
+    if q.is_nan() || q.abs() >= f64::from(1i32 << 30) {
+        return None;
+    }
+    // floor by truncation (the baseline x86-64 target has no SSE4.1 round,
+    // so f64::floor is a libm call on the per-beam path).
+    let t = q as i32;
+    Some(if f64::from(t) > q { t - 1 } else { t })
+}
+
+/// Eq. 8 height quantisation ⌊z / step⌋, saturated to i16 (never the
+/// unknown code `i16::MIN`).
+pub fn height_steps(z_m: f64, step_m: f64) -> i16 {
+    let f = (z_m / step_m).floor();
+    f.clamp(f64::from(i16::MIN + 1), f64::from(i16::MAX)) as i16
+}
+
+const TOUCHED: u8 = 1;
+const MEDIAN_DIRTY: u8 = 2;
+const SMOOTH_DIRTY: u8 = 4;
+const IN_BACKLOG: u8 = 8;
+const UPDATED: u8 = 16;
+
+/// One chunk: per-cell arrays, row-major (local row = m mod side).
+#[derive(Debug, Clone)]
+pub(crate) struct Chunk {
+    pub(crate) cm: i32,
+    pub(crate) cn: i32,
+    /// Running cell height, metres; NaN = never observed.
+    pub(crate) est: Box<[f32]>,
+    pub(crate) n_obs: Box<[u8]>,
+    /// The height this cell last fed its median windows with (NaN = never).
+    pub(crate) seeded: Box<[f32]>,
+    /// Median of the known heights around the cell as last fed into the
+    /// Gaussian sums (NaN = cell unknown); within ε of the exact median.
+    pub(crate) median: Box<[f32]>,
+    /// Eq. 12 sums N, D, K over the Gaussian window.
+    pub(crate) num: Box<[f64]>,
+    pub(crate) den: Box<[f64]>,
+    pub(crate) known: Box<[u16]>,
+    /// Smoothed, unquantised height, metres; NaN = unknown.
+    pub(crate) smooth: Box<[f32]>,
+    /// Obstacle memory of Eq. 14: −1 unknown, 0 free, 1..cap obstacle.
+    pub(crate) obstacle: Box<[i8]>,
+    flags: Box<[u8]>,
+    slot: Box<[u16]>,
+}
+
+impl Chunk {
+    fn new(cm: i32, cn: i32, cells: usize) -> Self {
+        Self {
+            cm,
+            cn,
+            est: vec![f32::NAN; cells].into_boxed_slice(),
+            n_obs: vec![0; cells].into_boxed_slice(),
+            seeded: vec![f32::NAN; cells].into_boxed_slice(),
+            median: vec![f32::NAN; cells].into_boxed_slice(),
+            num: vec![0.0; cells].into_boxed_slice(),
+            den: vec![0.0; cells].into_boxed_slice(),
+            known: vec![0; cells].into_boxed_slice(),
+            smooth: vec![f32::NAN; cells].into_boxed_slice(),
+            obstacle: vec![-1; cells].into_boxed_slice(),
+            flags: vec![0; cells].into_boxed_slice(),
+            slot: vec![0; cells].into_boxed_slice(),
+        }
+    }
+}
+
+/// A cheap hasher for chunk coordinates (SipHash is needlessly slow here and
+/// the keys are not attacker-controlled).
+#[derive(Default, Clone, Copy)]
+pub(crate) struct ChunkHasher(u64);
+
+impl Hasher for ChunkHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 = (self.0 ^ u64::from(b)).wrapping_mul(0x100_0000_01b3);
+        }
+    }
+    fn write_i32(&mut self, v: i32) {
+        self.0 = (self.0.rotate_left(29) ^ (v as u32 as u64)).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    }
+}
+
+const CACHE_SLOTS: usize = 64;
+
+#[derive(Debug, Clone, Copy)]
+struct CacheEntry {
+    cm: i32,
+    cn: i32,
+    /// Arena index + 1; 0 = empty.
+    idx: u32,
+}
+
+/// A point aggregated into one cell during the current scan.
+#[derive(Debug, Clone, Copy)]
+struct Touched {
+    m: i32,
+    n: i32,
+    sum: f64,
+    count: u32,
+    min: f32,
+    max: f32,
+}
+
+/// What one scan did to the grid.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct GridScanStats {
+    /// Cells that received points.
+    pub touched_cells: u32,
+    /// Cells whose height estimate changed.
+    pub changed_cells: u32,
+    /// Cells replaced by a change observation (scene changed).
+    pub replaced_cells: u32,
+    pub medians_changed: u32,
+    /// Cells whose smoothed height was recomputed (and obstacle memory updated).
+    pub smoothed_cells: u32,
+    pub obstacle_cells_set: u32,
+    /// Touched cells whose smoothing was deferred (degraded mode).
+    pub deferred_cells: u32,
+    /// Deferred cells worked off from the backlog this scan.
+    pub backlog_done: u32,
+    /// Deferred cells that did not fit the backlog (smoothed when next seen).
+    pub backlog_overflow: u32,
+    pub chunks_allocated: u32,
+}
+
+/// Which touched cells get their smoothing now (degraded mode, see
+/// [`ElevationGrid::end_scan`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NearFilter {
+    pub x_m: f64,
+    pub y_m: f64,
+    pub radius_m: f64,
+}
+
+/// Backlog cells worked off per non-degraded scan.
+pub const BACKLOG_PER_SCAN: usize = 64;
+/// Capacity of the degraded-mode backlog.
+pub const BACKLOG_CAPACITY: usize = 16_384;
+
+/// The elevation grid with its smoothing, gradient and obstacle layers.
+#[derive(Debug)]
+pub struct ElevationGrid {
+    pub(crate) grid: GridConfig,
+    pub(crate) smoothing: SmoothingConfig,
+    pub(crate) flatness: FlatnessConfig,
+    shift: u32,
+    side: i32,
+    mask: i32,
+    kernel: GaussianKernel,
+    pub(crate) chunks: Vec<Chunk>,
+    index: HashMap<(i32, i32), u32, BuildHasherDefault<ChunkHasher>>,
+    cache: [Cell<CacheEntry>; CACHE_SLOTS],
+    touched: Vec<Touched>,
+    seeds: Vec<(i32, i32)>,
+    /// Touched cells whose change was below ε: still observed (Eq. 14).
+    observed: Vec<(i32, i32)>,
+    median_dirty: Vec<(i32, i32)>,
+    smooth_dirty: Vec<(i32, i32)>,
+    backlog: Vec<(i32, i32)>,
+    backlog_head: usize,
+    backlog_len: usize,
+}
+
+impl ElevationGrid {
+    /// An empty grid. The per-scan work lists are allocated here for the
+    /// worst case of `max_points_per_scan` points, so a scan never allocates
+    /// except for new chunks.
+    pub fn new(
+        grid: &GridConfig,
+        smoothing: &SmoothingConfig,
+        flatness: &FlatnessConfig,
+        max_points_per_scan: usize,
+    ) -> Self {
+        let side = grid.chunk_cells.next_power_of_two().max(8) as i32;
+        let kernel = GaussianKernel::new(smoothing);
+        let rm = smoothing.median_radius_cells as usize;
+        let seeds_cap = max_points_per_scan + BACKLOG_PER_SCAN;
+        let median_cap = seeds_cap * (2 * rm + 1) * (2 * rm + 1);
+        let smooth_cap = median_cap * (kernel.side() * kernel.side()) as usize;
+        // The union of windows is far smaller than this bound in practice; cap
+        // it where the bound exceeds what a scan's seeds could ever cover.
+        let smooth_cap = smooth_cap.min(seeds_cap * ((2 * rm + 1) + 2 * kernel.radius as usize).pow(2));
+        Self {
+            grid: *grid,
+            smoothing: *smoothing,
+            flatness: *flatness,
+            shift: side.trailing_zeros(),
+            side,
+            mask: side - 1,
+            kernel,
+            chunks: Vec::new(),
+            index: HashMap::default(),
+            cache: std::array::from_fn(|_| Cell::new(CacheEntry { cm: 0, cn: 0, idx: 0 })),
+            touched: Vec::with_capacity(max_points_per_scan),
+            seeds: Vec::with_capacity(seeds_cap),
+            observed: Vec::with_capacity(max_points_per_scan),
+            median_dirty: Vec::with_capacity(median_cap),
+            smooth_dirty: Vec::with_capacity(smooth_cap),
+            backlog: Vec::with_capacity(BACKLOG_CAPACITY),
+            backlog_head: 0,
+            backlog_len: 0,
+        }
+    }
+
+    pub fn config(&self) -> &GridConfig {
+        &self.grid
+    }
+
+    pub fn cell_m(&self) -> f64 {
+        self.grid.cell_m
+    }
+
+    /// Cells per chunk side.
+    pub fn chunk_side(&self) -> i32 {
+        self.side
+    }
+
+    /// Number of allocated chunks.
+    pub fn chunk_count(&self) -> usize {
+        self.chunks.len()
+    }
+
+    /// Bytes held by chunk cell arrays (memory grows with the explored area).
+    pub fn chunk_bytes(&self) -> usize {
+        let cells = (self.side * self.side) as usize;
+        self.chunks.len() * cells * (4 + 1 + 4 + 4 + 8 + 8 + 2 + 4 + 1 + 1 + 2)
+    }
+
+    /// Eq. 8 cell of a world point.
+    pub fn cell_of(&self, x_m: f64, y_m: f64) -> Option<(i32, i32)> {
+        Some((cell_index(x_m, self.grid.cell_m)?, cell_index(y_m, self.grid.cell_m)?))
+    }
+
+    #[inline]
+    fn split(&self, m: i32, n: i32) -> (i32, i32, usize) {
+        let local = ((m & self.mask) * self.side + (n & self.mask)) as usize;
+        (m >> self.shift, n >> self.shift, local)
+    }
+
+    #[inline]
+    fn cache_slot(cm: i32, cn: i32) -> usize {
+        ((cm.wrapping_mul(31) ^ cn.wrapping_mul(17)) as usize) & (CACHE_SLOTS - 1)
+    }
+
+    /// The arena index of chunk (cm, cn), if allocated.
+    #[inline]
+    fn chunk_index(&self, cm: i32, cn: i32) -> Option<usize> {
+        let slot = &self.cache[Self::cache_slot(cm, cn)];
+        let e = slot.get();
+        if e.idx != 0 && e.cm == cm && e.cn == cn {
+            return Some(e.idx as usize - 1);
+        }
+        let idx = *self.index.get(&(cm, cn))?;
+        slot.set(CacheEntry { cm, cn, idx: idx + 1 });
+        Some(idx as usize)
+    }
+
+    fn chunk_index_or_alloc(&mut self, cm: i32, cn: i32, stats: &mut GridScanStats) -> usize {
+        if let Some(i) = self.chunk_index(cm, cn) {
+            return i;
+        }
+        let idx = self.chunks.len();
+        self.chunks.push(Chunk::new(cm, cn, (self.side * self.side) as usize));
+        self.index.insert((cm, cn), idx as u32);
+        self.cache[Self::cache_slot(cm, cn)].set(CacheEntry { cm, cn, idx: idx as u32 + 1 });
+        stats.chunks_allocated += 1;
+        idx
+    }
+
+    /// (arena index, local index) of cell (m, n), if its chunk exists.
+    #[inline]
+    pub(crate) fn locate(&self, m: i32, n: i32) -> Option<(usize, usize)> {
+        let (cm, cn, l) = self.split(m, n);
+        Some((self.chunk_index(cm, cn)?, l))
+    }
+
+    fn locate_or_alloc(&mut self, m: i32, n: i32, stats: &mut GridScanStats) -> (usize, usize) {
+        let (cm, cn, l) = self.split(m, n);
+        (self.chunk_index_or_alloc(cm, cn, stats), l)
+    }
+
+    /// Whether the window of radius `r` around (m, n) lies inside one chunk.
+    #[inline]
+    fn inside(&self, m: i32, n: i32, r: i32) -> bool {
+        let (lm, ln) = (m & self.mask, n & self.mask);
+        lm >= r && lm + r < self.side && ln >= r && ln + r < self.side
+    }
+
+    /// Runs `f(chunk, local, di, dj)` on every existing cell of the window of
+    /// radius `r` around (m, n). One chunk lookup when the window lies inside
+    /// the centre's chunk (the usual case), per-cell lookups otherwise.
+    #[inline]
+    fn for_window(&self, m: i32, n: i32, r: i32, mut f: impl FnMut(&Chunk, usize, i32, i32)) {
+        let (lm, ln) = (m & self.mask, n & self.mask);
+        if lm >= r && lm + r < self.side && ln >= r && ln + r < self.side {
+            let Some((ci, centre)) = self.locate(m, n) else { return };
+            let c = &self.chunks[ci];
+            for di in -r..=r {
+                let row = (centre as i32 + di * self.side) as usize;
+                for dj in -r..=r {
+                    f(c, (row as i32 + dj) as usize, di, dj);
+                }
+            }
+        } else {
+            for di in -r..=r {
+                for dj in -r..=r {
+                    if let Some((ci, l)) = self.locate(m + di, n + dj) {
+                        f(&self.chunks[ci], l, di, dj);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Starts a scan's observations.
+    pub fn begin_scan(&mut self) {
+        debug_assert!(self.touched.is_empty());
+        self.touched.clear();
+    }
+
+    /// Adds one world point (metres) to the current scan. `false` (and no
+    /// effect) when it lies outside the map's height band or index range.
+    pub fn add_point(&mut self, x_m: f64, y_m: f64, z_m: f64, stats: &mut GridScanStats) -> bool {
+        if !(z_m >= self.grid.min_height_m && z_m <= self.grid.max_height_m) {
+            return false;
+        }
+        let Some((m, n)) = self.cell_of(x_m, y_m) else { return false };
+        let z = z_m as f32;
+        let (ci, l) = self.locate_or_alloc(m, n, stats);
+        let c = &mut self.chunks[ci];
+        if c.flags[l] & TOUCHED == 0 {
+            if self.touched.len() == self.touched.capacity() {
+                return false; // more points than the scan's declared maximum
+            }
+            c.flags[l] |= TOUCHED;
+            c.slot[l] = self.touched.len() as u16;
+            self.touched.push(Touched { m, n, sum: f64::from(z), count: 1, min: z, max: z });
+        } else {
+            let t = &mut self.touched[c.slot[l] as usize];
+            t.sum += f64::from(z);
+            t.count += 1;
+            t.min = t.min.min(z);
+            t.max = t.max.max(z);
+        }
+        true
+    }
+
+    /// The cells that received points in the last scan.
+    pub fn last_touched(&self) -> impl Iterator<Item = (i32, i32)> + '_ {
+        self.touched.iter().map(|t| (t.m, t.n))
+    }
+
+    /// Ends the scan: folds the observations into the cell heights and runs
+    /// median, Gaussian, gradient and obstacle memory on the affected cells.
+    /// With `near` set (degraded mode) touched cells outside it get their
+    /// heights but their smoothing is deferred to a bounded backlog that
+    /// non-degraded scans work off; the front strip is inside `near`.
+    pub fn end_scan(&mut self, near: Option<NearFilter>, stats: &mut GridScanStats) {
+        self.seeds.clear();
+        self.observed.clear();
+        let replace = self.grid.replace_threshold_m as f32;
+        let cap = self.grid.max_averaged_observations.clamp(1, 255) as u8;
+        let cell = self.grid.cell_m;
+        let eps = self.smoothing.propagate_epsilon_m as f32;
+        stats.touched_cells = self.touched.len() as u32;
+        for k in 0..self.touched.len() {
+            let t = self.touched[k];
+            let Some((ci, l)) = self.locate(t.m, t.n) else { continue };
+            let c = &mut self.chunks[ci];
+            c.flags[l] &= !TOUCHED;
+            let obs = if t.max - t.min > replace { t.max } else { (t.sum / f64::from(t.count)) as f32 };
+            let old = c.est[l];
+            if old.is_nan() || (obs - old).abs() > replace {
+                if !old.is_nan() {
+                    stats.replaced_cells += 1;
+                }
+                c.est[l] = obs;
+                c.n_obs[l] = 1;
+            } else {
+                let n = c.n_obs[l].saturating_add(1).min(cap);
+                c.n_obs[l] = n;
+                c.est[l] = old + (obs - old) / f32::from(n);
+            }
+            if c.est[l].to_bits() != old.to_bits() {
+                stats.changed_cells += 1;
+            }
+            // Below ε the change is not propagated (SmoothingConfig::propagate_epsilon_m);
+            // `seeded` keeps the value the medians around last saw. The cell
+            // was still observed: its obstacle memory is updated (Eq. 14).
+            let fed = c.seeded[l];
+            if !fed.is_nan() && (c.est[l] - fed).abs() < eps.max(f32::MIN_POSITIVE) {
+                self.observed.push((t.m, t.n));
+                continue;
+            }
+            c.seeded[l] = c.est[l];
+            let defer = near.is_some_and(|f| {
+                let (x, y) = ((f64::from(t.m) + 0.5) * cell, (f64::from(t.n) + 0.5) * cell);
+                (x - f.x_m).hypot(y - f.y_m) > f.radius_m
+            });
+            if defer {
+                stats.deferred_cells += 1;
+                if c.flags[l] & IN_BACKLOG == 0 {
+                    if self.backlog_len < BACKLOG_CAPACITY {
+                        c.flags[l] |= IN_BACKLOG;
+                        let i = (self.backlog_head + self.backlog_len) % BACKLOG_CAPACITY;
+                        if i == self.backlog.len() {
+                            self.backlog.push((t.m, t.n));
+                        } else {
+                            self.backlog[i] = (t.m, t.n);
+                        }
+                        self.backlog_len += 1;
+                    } else {
+                        stats.backlog_overflow += 1;
+                    }
+                }
+            } else {
+                self.seeds.push((t.m, t.n));
+            }
+        }
+        self.touched.clear();
+        if near.is_none() {
+            let mut done = 0;
+            while done < BACKLOG_PER_SCAN && self.backlog_len > 0 {
+                let (m, n) = self.backlog[self.backlog_head];
+                self.backlog_head = (self.backlog_head + 1) % BACKLOG_CAPACITY;
+                self.backlog_len -= 1;
+                if let Some((ci, l)) = self.locate(m, n) {
+                    self.chunks[ci].flags[l] &= !IN_BACKLOG;
+                }
+                self.seeds.push((m, n));
+                done += 1;
+            }
+            stats.backlog_done = done as u32;
+        }
+        self.propagate_seeds(stats);
+    }
+
+    /// Median → Gaussian sums → smoothed height → gradient → obstacle memory
+    /// for the cells around `self.seeds`.
+    fn propagate_seeds(&mut self, stats: &mut GridScanStats) {
+        let rm = self.smoothing.median_radius_cells as i32;
+        let side = self.side;
+        // 1. Median windows of the changed cells (only known cells have a
+        //    median; an unknown one is the Gaussian's to fill).
+        self.median_dirty.clear();
+        for k in 0..self.seeds.len() {
+            let (m, n) = self.seeds[k];
+            if self.inside(m, n, rm) {
+                let Some((ci, centre)) = self.locate(m, n) else { continue };
+                let c = &mut self.chunks[ci];
+                for di in -rm..=rm {
+                    for dj in -rm..=rm {
+                        let l = (centre as i32 + di * side + dj) as usize;
+                        if c.flags[l] & MEDIAN_DIRTY == 0 && !c.est[l].is_nan() {
+                            c.flags[l] |= MEDIAN_DIRTY;
+                            self.median_dirty.push((m + di, n + dj));
+                        }
+                    }
+                }
+                continue;
+            }
+            for di in -rm..=rm {
+                for dj in -rm..=rm {
+                    let (a, b) = (m + di, n + dj);
+                    let Some((ci, l)) = self.locate(a, b) else { continue };
+                    let c = &mut self.chunks[ci];
+                    if c.flags[l] & MEDIAN_DIRTY == 0 && !c.est[l].is_nan() {
+                        c.flags[l] |= MEDIAN_DIRTY;
+                        self.median_dirty.push((a, b));
+                    }
+                }
+            }
+        }
+        // 2. Recompute those medians; spread each change beyond ε into the sums.
+        self.smooth_dirty.clear();
+        let r = self.kernel.radius;
+        let kside = self.kernel.side();
+        let eps = self.smoothing.propagate_epsilon_m as f32;
+        for k in 0..self.median_dirty.len() {
+            let (m, n) = self.median_dirty[k];
+            let mut vals = [0f32; MAX_MEDIAN_WINDOW];
+            let mut cnt = 0usize;
+            self.for_window(m, n, rm, |c, l, _, _| {
+                let v = c.est[l];
+                if !v.is_nan() && cnt < MAX_MEDIAN_WINDOW {
+                    vals[cnt] = v;
+                    cnt += 1;
+                }
+            });
+            let Some(new) = median_in_place(&mut vals[..cnt]) else { continue };
+            let (ci, l) = self.locate(m, n).expect("dirty cell exists");
+            let c = &mut self.chunks[ci];
+            c.flags[l] &= !MEDIAN_DIRTY;
+            let old = c.median[l];
+            let became_known = old.is_nan();
+            if !became_known && (new - old).abs() < eps.max(f32::MIN_POSITIVE) {
+                continue;
+            }
+            c.median[l] = new;
+            stats.medians_changed += 1;
+            let delta = if became_known { f64::from(new) } else { f64::from(new) - f64::from(old) };
+            if self.inside(m, n, r) {
+                let c = &mut self.chunks[ci];
+                for di in -r..=r {
+                    for dj in -r..=r {
+                        let w = self.kernel.weights[((di + r) * kside + (dj + r)) as usize];
+                        let t = (l as i32 + di * side + dj) as usize;
+                        c.num[t] += w * delta;
+                        if became_known {
+                            c.den[t] += w;
+                            c.known[t] = c.known[t].saturating_add(1);
+                        }
+                        if c.flags[t] & SMOOTH_DIRTY == 0 && self.smooth_dirty.len() < self.smooth_dirty.capacity() {
+                            c.flags[t] |= SMOOTH_DIRTY;
+                            self.smooth_dirty.push((m + di, n + dj));
+                        }
+                    }
+                }
+                continue;
+            }
+            for di in -r..=r {
+                for dj in -r..=r {
+                    let w = self.kernel.weight(di, dj);
+                    let (ci, t) = self.locate_or_alloc(m + di, n + dj, stats);
+                    let c = &mut self.chunks[ci];
+                    c.num[t] += w * delta;
+                    if became_known {
+                        c.den[t] += w;
+                        c.known[t] = c.known[t].saturating_add(1);
+                    }
+                    // The capacity bound of `new` is never reached; the check
+                    // keeps "no allocation" over completeness if it were.
+                    if c.flags[t] & SMOOTH_DIRTY == 0 && self.smooth_dirty.len() < self.smooth_dirty.capacity() {
+                        c.flags[t] |= SMOOTH_DIRTY;
+                        self.smooth_dirty.push((m + di, n + dj));
+                    }
+                }
+            }
+        }
+        // 3. Smoothed heights (Eq. 12) of every cell whose sums changed.
+        let min_fill = self.smoothing.min_known_for_fill as u16;
+        for k in 0..self.smooth_dirty.len() {
+            let (m, n) = self.smooth_dirty[k];
+            let (ci, l) = self.locate(m, n).expect("dirty cell exists");
+            let c = &mut self.chunks[ci];
+            let has_own = !c.median[l].is_nan();
+            c.smooth[l] = if (has_own || c.known[l] >= min_fill) && c.den[l] > 0.0 {
+                (c.num[l] / c.den[l]) as f32
+            } else {
+                f32::NAN
+            };
+        }
+        stats.smoothed_cells = self.smooth_dirty.len() as u32;
+        // 4. Gradient (Eq. 13) and obstacle memory (Eq. 14) on those cells:
+        //    this scan's observation of them.
+        let thr_m = (self.flatness.threshold_cm / 100.0) as f32;
+        let zero_blind = self.smoothing.blind_area == BlindAreaPolicy::Zero;
+        let (ns, no) = (self.smooth_dirty.len(), self.observed.len());
+        for k in 0..ns + no {
+            let (m, n) = if k < ns { self.smooth_dirty[k] } else { self.observed[k - ns] };
+            let Some((ci, l)) = self.locate(m, n) else { continue };
+            if self.chunks[ci].flags[l] & UPDATED != 0 {
+                continue; // once per scan
+            }
+            let g = if self.inside(m, n, 1) && !zero_blind {
+                let c = &self.chunks[ci];
+                let h = c.smooth[l];
+                if h.is_nan() {
+                    None
+                } else {
+                    let mut g: Option<f32> = None;
+                    for off in [-side - 1, -side, -side + 1, -1, 1, side - 1, side, side + 1] {
+                        let v = c.smooth[(l as i32 + off) as usize];
+                        if !v.is_nan() {
+                            let d = (v - h).abs();
+                            g = Some(g.map_or(d, |x| x.max(d)));
+                        }
+                    }
+                    g
+                }
+            } else {
+                self.gradient_m(m, n)
+            };
+            let c = &mut self.chunks[ci];
+            c.flags[l] = (c.flags[l] & !SMOOTH_DIRTY) | UPDATED;
+            if let Some(g) = g {
+                let mem = obstacle_update(c.obstacle[l], g > thr_m, &self.flatness);
+                if mem > 0 {
+                    stats.obstacle_cells_set += 1;
+                }
+                c.obstacle[l] = mem;
+            }
+        }
+        for k in 0..ns + no {
+            let (m, n) = if k < ns { self.smooth_dirty[k] } else { self.observed[k - ns] };
+            if let Some((ci, l)) = self.locate(m, n) {
+                self.chunks[ci].flags[l] &= !UPDATED;
+            }
+        }
+        // Medians skipped above were left flagged; clear them.
+        for k in 0..self.median_dirty.len() {
+            let (m, n) = self.median_dirty[k];
+            if let Some((ci, l)) = self.locate(m, n) {
+                self.chunks[ci].flags[l] &= !MEDIAN_DIRTY;
+            }
+        }
+    }
+
+    /// The smoothed height of cell (m, n), metres, with the blind-area policy
+    /// applied: under `Zero` a never-filled cell of an allocated chunk (the
+    /// explored area) reads as the wheel-contact plane (system.md §6.4).
+    #[inline]
+    pub fn smoothed_m(&self, m: i32, n: i32) -> Option<f32> {
+        let (ci, l) = self.locate(m, n)?;
+        let v = self.chunks[ci].smooth[l];
+        if v.is_nan() {
+            return (self.smoothing.blind_area == BlindAreaPolicy::Zero).then_some(0.0);
+        }
+        Some(v)
+    }
+
+    /// One lookup for the strip verdict: (obstacle memory, smoothed height
+    /// with the blind policy, Eq. 13 gradient) of cell (m, n); `None` when
+    /// its chunk does not exist.
+    #[inline]
+    pub fn strip_cell(&self, m: i32, n: i32) -> Option<(i8, Option<f32>, Option<f32>)> {
+        let (ci, l) = self.locate(m, n)?;
+        let c = &self.chunks[ci];
+        let zero_blind = self.smoothing.blind_area == BlindAreaPolicy::Zero;
+        let mut h = c.smooth[l];
+        if h.is_nan() && zero_blind {
+            h = 0.0;
+        }
+        if h.is_nan() {
+            return Some((c.obstacle[l], None, None));
+        }
+        let g = if self.inside(m, n, 1) && !zero_blind {
+            let side = self.side;
+            let mut g: Option<f32> = None;
+            for off in [-side - 1, -side, -side + 1, -1, 1, side - 1, side, side + 1] {
+                let v = c.smooth[(l as i32 + off) as usize];
+                if !v.is_nan() {
+                    let d = (v - h).abs();
+                    g = Some(g.map_or(d, |x| x.max(d)));
+                }
+            }
+            g
+        } else {
+            self.gradient_m(m, n)
+        };
+        Some((c.obstacle[l], Some(h), g))
+    }
+
+    /// The raw (unsmoothed, unquantised) height estimate of cell (m, n).
+    pub fn raw_m(&self, m: i32, n: i32) -> Option<f32> {
+        let (ci, l) = self.locate(m, n)?;
+        let v = self.chunks[ci].est[l];
+        (!v.is_nan()).then_some(v)
+    }
+
+    /// The smoothed height in 2 cm steps (Eq. 8 representation).
+    pub fn elevation_steps(&self, m: i32, n: i32) -> Option<i16> {
+        self.smoothed_m(m, n).map(|z| height_steps(f64::from(z), self.grid.height_step_m))
+    }
+
+    /// Obstacle memory of cell (m, n): −1 unknown, 0 free, ≥ 1 obstacle.
+    #[inline]
+    pub fn obstacle(&self, m: i32, n: i32) -> i8 {
+        match self.locate(m, n) {
+            Some((ci, l)) => self.chunks[ci].obstacle[l],
+            None => tilt3d_shared_types::OBSTACLE_UNKNOWN,
+        }
+    }
+
+    /// Eq. 13 on the unquantised smoothed heights: the largest |difference|
+    /// to a known 8-neighbour, metres. `None` when the cell or all its
+    /// neighbours are unknown.
+    pub fn gradient_m(&self, m: i32, n: i32) -> Option<f32> {
+        let h = self.smoothed_m(m, n)?;
+        let zero_blind = self.smoothing.blind_area == BlindAreaPolicy::Zero;
+        let mut g: Option<f32> = None;
+        self.for_window(m, n, 1, |c, l, di, dj| {
+            if di == 0 && dj == 0 {
+                return;
+            }
+            let mut v = c.smooth[l];
+            if v.is_nan() && zero_blind {
+                v = 0.0;
+            }
+            if !v.is_nan() {
+                let d = (v - h).abs();
+                g = Some(g.map_or(d, |x| x.max(d)));
+            }
+        });
+        g
+    }
+
+    /// Overwrites a cell's obstacle memory (tests and tools).
+    pub fn set_obstacle(&mut self, m: i32, n: i32, value: i8) {
+        let mut st = GridScanStats::default();
+        let (ci, l) = self.locate_or_alloc(m, n, &mut st);
+        self.chunks[ci].obstacle[l] = value;
+    }
+
+    /// Forgetting (system.md §9): −1 on every obstacle cell (memory ≥ 1) of
+    /// the `side_cells`² square centred on cell (m, n). Returns the number of
+    /// cells decremented.
+    pub fn forget_square(&mut self, m: i32, n: i32, side_cells: u32) -> u32 {
+        let half = side_cells as i32 / 2;
+        let (m0, m1) = (m - half, m - half + side_cells as i32 - 1);
+        let (n0, n1) = (n - half, n - half + side_cells as i32 - 1);
+        let mut count = 0;
+        for cm in (m0 >> self.shift)..=(m1 >> self.shift) {
+            for cn in (n0 >> self.shift)..=(n1 >> self.shift) {
+                let Some(ci) = self.chunk_index(cm, cn) else { continue };
+                let base_m = cm << self.shift;
+                let base_n = cn << self.shift;
+                let (a0, a1) = ((m0 - base_m).max(0), (m1 - base_m).min(self.side - 1));
+                let (b0, b1) = ((n0 - base_n).max(0), (n1 - base_n).min(self.side - 1));
+                let side = self.side;
+                let c = &mut self.chunks[ci];
+                for a in a0..=a1 {
+                    let row = (a * side) as usize;
+                    for v in &mut c.obstacle[row + b0 as usize..=row + b1 as usize] {
+                        if *v >= 1 {
+                            *v -= 1;
+                            count += 1;
+                        }
+                    }
+                }
+            }
+        }
+        count
+    }
+
+    /// Calls `f(a, b, chunk, local)` for every cell of the rectangle
+    /// m ∈ [m0, m0+rows), n ∈ [n0, n0+cols) that lies in an allocated chunk,
+    /// chunk by chunk (tiles and exports).
+    pub(crate) fn for_rect(
+        &self,
+        m0: i32,
+        n0: i32,
+        rows: usize,
+        cols: usize,
+        mut f: impl FnMut(usize, usize, &Chunk, usize),
+    ) {
+        if rows == 0 || cols == 0 {
+            return;
+        }
+        let (m1, n1) = (m0 + rows as i32 - 1, n0 + cols as i32 - 1);
+        for cm in (m0 >> self.shift)..=(m1 >> self.shift) {
+            for cn in (n0 >> self.shift)..=(n1 >> self.shift) {
+                let Some(ci) = self.chunk_index(cm, cn) else { continue };
+                let c = &self.chunks[ci];
+                let (bm, bn) = (cm << self.shift, cn << self.shift);
+                for gm in m0.max(bm)..=m1.min(bm + self.side - 1) {
+                    let row = ((gm - bm) * self.side) as usize;
+                    for gn in n0.max(bn)..=n1.min(bn + self.side - 1) {
+                        f((gm - m0) as usize, (gn - n0) as usize, c, row + (gn - bn) as usize);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Bounding box of every allocated chunk, as (m0, n0, rows, cols) in cells.
+    pub fn extent_cells(&self) -> Option<(i32, i32, usize, usize)> {
+        let first = self.chunks.first()?;
+        let (mut a0, mut a1, mut b0, mut b1) = (first.cm, first.cm, first.cn, first.cn);
+        for c in &self.chunks {
+            a0 = a0.min(c.cm);
+            a1 = a1.max(c.cm);
+            b0 = b0.min(c.cn);
+            b1 = b1.max(c.cn);
+        }
+        let s = self.side as usize;
+        Some((a0 << self.shift, b0 << self.shift, (a1 - a0 + 1) as usize * s, (b1 - b0 + 1) as usize * s))
+    }
+
+    /// Bounding box of the cells with a known smoothed height or obstacle
+    /// memory, as (m0, n0, rows, cols).
+    pub fn known_extent_cells(&self) -> Option<(i32, i32, usize, usize)> {
+        let mut bb: Option<(i32, i32, i32, i32)> = None;
+        for c in &self.chunks {
+            for (l, (&s, &o)) in c.smooth.iter().zip(c.obstacle.iter()).enumerate() {
+                if s.is_nan() && o < 0 {
+                    continue;
+                }
+                let m = (c.cm << self.shift) + l as i32 / self.side;
+                let n = (c.cn << self.shift) + l as i32 % self.side;
+                bb = Some(match bb {
+                    None => (m, m, n, n),
+                    Some((a0, a1, b0, b1)) => (a0.min(m), a1.max(m), b0.min(n), b1.max(n)),
+                });
+            }
+        }
+        bb.map(|(a0, a1, b0, b1)| (a0, b0, (a1 - a0 + 1) as usize, (b1 - b0 + 1) as usize))
+    }
+
+    /// Allocates the chunk containing cell (m, n) (benchmarks and tools that
+    /// pre-size a map); returns whether it was new.
+    pub fn ensure_chunk(&mut self, m: i32, n: i32) -> bool {
+        let mut st = GridScanStats::default();
+        self.locate_or_alloc(m, n, &mut st);
+        st.chunks_allocated > 0
+    }
+
+    /// The chunks, for checkpoints.
+    pub(crate) fn stored_chunks(&self) -> &[Chunk] {
+        &self.chunks
+    }
+
+    /// Restores one chunk's stored layers (checkpoint load); derived layers
+    /// are rebuilt by [`Self::rebuild_derived`].
+    pub(crate) fn restore_chunk(&mut self, cm: i32, cn: i32, est: &[f32], n_obs: &[u8], obstacle: &[i8]) {
+        let mut st = GridScanStats::default();
+        let ci = self.chunk_index_or_alloc(cm, cn, &mut st);
+        let c = &mut self.chunks[ci];
+        c.est.copy_from_slice(est);
+        c.n_obs.copy_from_slice(n_obs);
+        c.obstacle.copy_from_slice(obstacle);
+    }
+
+    /// Recomputes median, sums and smoothed heights of the whole grid from
+    /// the stored cell heights, keeping the obstacle memory as stored.
+    pub(crate) fn rebuild_derived(&mut self) {
+        for c in &mut self.chunks {
+            c.median.fill(f32::NAN);
+            c.seeded.copy_from_slice(&c.est);
+            c.num.fill(0.0);
+            c.den.fill(0.0);
+            c.known.fill(0);
+            c.smooth.fill(f32::NAN);
+            c.flags.fill(0);
+        }
+        let mut known = Vec::new();
+        for c in &self.chunks {
+            for (l, v) in c.est.iter().enumerate() {
+                if !v.is_nan() {
+                    known.push((
+                        (c.cm << self.shift) + l as i32 / self.side,
+                        (c.cn << self.shift) + l as i32 % self.side,
+                    ));
+                }
+            }
+        }
+        let saved: Vec<Box<[i8]>> = self.chunks.iter().map(|c| c.obstacle.clone()).collect();
+        // Work in batches so the per-scan lists keep their capacity.
+        let batch = self.seeds.capacity().max(1);
+        let mut st = GridScanStats::default();
+        self.observed.clear();
+        for part in known.chunks(batch) {
+            self.seeds.clear();
+            self.seeds.extend_from_slice(part);
+            self.propagate_seeds(&mut st);
+        }
+        self.seeds.clear();
+        for (c, o) in self.chunks.iter_mut().zip(saved) {
+            // Chunks allocated by the rebuild's sums have no stored memory.
+            c.obstacle.copy_from_slice(&o);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn grid() -> ElevationGrid {
+        ElevationGrid::new(&GridConfig::default(), &SmoothingConfig::default(), &FlatnessConfig::default(), 401)
+    }
+
+    fn scan(g: &mut ElevationGrid, pts: &[(f64, f64, f64)]) -> GridScanStats {
+        let mut st = GridScanStats::default();
+        g.begin_scan();
+        for &(x, y, z) in pts {
+            g.add_point(x, y, z, &mut st);
+        }
+        g.end_scan(None, &mut st);
+        st
+    }
+
+    #[test]
+    fn eq8_floor_indexing_and_steps() {
+        assert_eq!(cell_index(-0.01, 0.03), Some(-1));
+        assert_eq!(cell_index(0.01, 0.03), Some(0));
+        assert_eq!(cell_index(-0.03 - 1e-9, 0.03), Some(-2));
+        assert_eq!(cell_index(0.061, 0.03), Some(2));
+        assert_eq!(cell_index(f64::NAN, 0.03), None);
+        assert_eq!(cell_index(1e12, 0.03), None);
+        assert_eq!(height_steps(-0.01, 0.02), -1);
+        assert_eq!(height_steps(0.039, 0.02), 1);
+        assert_eq!(height_steps(0.0, 0.02), 0);
+        assert_eq!(height_steps(-1e9, 0.02), i16::MIN + 1, "never the unknown code");
+        let g = grid();
+        assert_eq!(g.cell_of(-0.01, 0.05), Some((-1, 1)));
+    }
+
+    #[test]
+    fn negative_cells_live_in_their_own_chunks_and_unknown_is_not_zero() {
+        let mut g = grid();
+        scan(&mut g, &[(-0.01, -0.01, 0.10), (0.01, 0.01, 0.0)]);
+        assert!((g.raw_m(-1, -1).unwrap() - 0.10).abs() < 1e-6);
+        assert_eq!(g.raw_m(0, 0), Some(0.0));
+        assert_eq!(g.raw_m(5, 5), None, "unknown is distinct from 0");
+        assert_eq!(g.raw_m(1000, 1000), None);
+        assert_eq!(g.obstacle(1000, 1000), -1);
+        assert_eq!(g.chunk_count(), 4, "(-1,-1), (0,0) and the sums' spill into (-1,0), (0,-1)");
+    }
+
+    #[test]
+    fn height_band_is_enforced() {
+        let mut g = grid();
+        let mut st = GridScanStats::default();
+        g.begin_scan();
+        assert!(!g.add_point(0.0, 0.0, 3.5, &mut st));
+        assert!(!g.add_point(0.0, 0.0, -2.5, &mut st));
+        assert!(!g.add_point(0.0, 0.0, f64::NAN, &mut st));
+        assert!(g.add_point(0.0, 0.0, 0.0, &mut st));
+        g.end_scan(None, &mut st);
+    }
+
+    #[test]
+    fn points_in_a_cell_average_or_keep_the_top() {
+        let mut g = grid();
+        // One surface: mean.
+        scan(&mut g, &[(0.01, 0.01, 0.00), (0.02, 0.01, 0.01)]);
+        assert!((g.raw_m(0, 0).unwrap() - 0.005).abs() < 1e-6);
+        // A face inside a cell (spread > 4 cm): the top, and it replaces.
+        scan(&mut g, &[(0.31, 0.01, 0.00), (0.32, 0.01, 0.10)]);
+        assert!((g.raw_m(10, 0).unwrap() - 0.10).abs() < 1e-6);
+        // Consistent re-observations average.
+        for _ in 0..3 {
+            scan(&mut g, &[(0.01, 0.01, 0.015)]);
+        }
+        let v = g.raw_m(0, 0).unwrap();
+        assert!(v > 0.01 && v < 0.015, "{v}");
+    }
+
+    /// A flat patch of floor at z = 0 around the origin, one point per cell.
+    fn floor_patch(g: &mut ElevationGrid, cells: i32, z: impl Fn(i32, i32) -> f64) {
+        let mut pts = Vec::new();
+        for m in -cells..cells {
+            for n in -cells..cells {
+                pts.push(((f64::from(m) + 0.5) * 0.03, (f64::from(n) + 0.5) * 0.03, z(m, n)));
+            }
+        }
+        // Several "scans" so each stays within the per-scan capacity.
+        for part in pts.chunks(400) {
+            scan(g, part);
+        }
+    }
+
+    #[test]
+    fn smoothing_fills_a_one_cell_gap_between_two_known_cells() {
+        let mut g = grid();
+        scan(&mut g, &[(0.015, 0.015, 0.10), (0.075, 0.015, 0.20)]);
+        // Cell m = 1 between them was never observed.
+        assert_eq!(g.raw_m(1, 0), None);
+        let filled = g.smoothed_m(1, 0).expect("gap filled");
+        assert!((filled - 0.15).abs() < 1e-6, "{filled}");
+        // Farther away than R from both: stays unknown (min_known_for_fill = 2).
+        assert_eq!(g.smoothed_m(5, 0), None);
+        assert_eq!(g.smoothed_m(1, 3), None, "only one known cell within R: not filled");
+    }
+
+    #[test]
+    fn incremental_sums_match_a_direct_evaluation() {
+        use crate::smoothing::gaussian_direct;
+        // Exact (ε = 0) and with the default ε = 1 mm: every smoothed height
+        // within 2ε of Eq. 12 evaluated directly on the exact medians.
+        for eps in [0.0, 0.001] {
+            let sm = SmoothingConfig { propagate_epsilon_m: eps, ..SmoothingConfig::default() };
+            let mut g = ElevationGrid::new(&GridConfig::default(), &sm, &FlatnessConfig::default(), 401);
+            let mut s = 12345u64;
+            let mut rnd = || {
+                s ^= s << 13;
+                s ^= s >> 7;
+                s ^= s << 17;
+                (s % 1000) as f64 / 1000.0
+            };
+            for _ in 0..12 {
+                let mut pts = Vec::new();
+                for _ in 0..300 {
+                    let (m, n) = ((rnd() * 40.0) as i32 - 20, (rnd() * 40.0) as i32 - 20);
+                    pts.push(((f64::from(m) + 0.5) * 0.03, (f64::from(n) + 0.5) * 0.03, rnd() * 0.03));
+                }
+                scan(&mut g, &pts);
+            }
+            let (m0, n0, side) = (-26, -26, 52usize);
+            let mut med = vec![f32::NAN; side * side];
+            for a in 1..side - 1 {
+                for b in 1..side - 1 {
+                    let (m, n) = (m0 + a as i32, n0 + b as i32);
+                    if g.raw_m(m, n).is_none() {
+                        continue;
+                    }
+                    let mut v: Vec<f32> = (-1..=1)
+                        .flat_map(|i| (-1..=1).map(move |j| (i, j)))
+                        .filter_map(|(i, j)| g.raw_m(m + i, n + j))
+                        .collect();
+                    med[a * side + b] = median_in_place(&mut v).unwrap();
+                    if eps == 0.0 {
+                        let (ci, l) = g.locate(m, n).unwrap();
+                        assert_eq!(g.chunks[ci].median[l], med[a * side + b]);
+                    }
+                }
+            }
+            let kernel = GaussianKernel::new(&sm);
+            let mut checked = 0;
+            for a in 3..side - 3 {
+                for b in 3..side - 3 {
+                    let (direct, known) = gaussian_direct(&kernel, &med, side, a, b);
+                    let own = !med[a * side + b].is_nan();
+                    let expect = if own || known >= 2 { direct } else { None };
+                    match (expect, g.smoothed_m(m0 + a as i32, n0 + b as i32)) {
+                        (Some(e), Some(v)) => {
+                            assert!((e as f32 - v).abs() <= 2.0 * eps as f32 + 1e-5, "ε {eps}: {e} vs {v}")
+                        }
+                        (None, None) => {}
+                        other => panic!("ε {eps}, cell {a},{b}: {other:?}"),
+                    }
+                    checked += 1;
+                }
+            }
+            assert!(checked > 1000);
+        }
+    }
+
+    #[test]
+    fn a_5cm_step_is_an_obstacle_and_a_3cm_step_is_not() {
+        for (step, expect) in [(0.05, true), (0.03, false)] {
+            let mut g = grid();
+            floor_patch(&mut g, 12, |m, _| if m >= 0 { step } else { 0.0 });
+            let at_edge = (g.obstacle(-1, 0), g.obstacle(0, 0));
+            if expect {
+                assert!(at_edge.0 >= 1 && at_edge.1 >= 1, "{step}: {at_edge:?}");
+            } else {
+                assert_eq!(at_edge, (0, 0), "{step}");
+            }
+            // Away from the step the floor is free.
+            assert_eq!(g.obstacle(-6, 0), 0);
+            assert_eq!(g.obstacle(6, 0), 0);
+        }
+    }
+
+    #[test]
+    fn floor_reobserved_after_an_obstacle_left_frees_the_cells() {
+        let mut g = grid();
+        floor_patch(&mut g, 10, |_, _| 0.0);
+        // A 20 cm object appears on 4 × 4 cells...
+        let obj: Vec<_> = (0..4)
+            .flat_map(|m| (0..4).map(move |n| ((f64::from(m) + 0.5) * 0.03, (f64::from(n) + 0.5) * 0.03, 0.2)))
+            .collect();
+        scan(&mut g, &obj);
+        assert!(g.obstacle(0, 0) >= 1 && g.obstacle(-1, 0) >= 1);
+        // ...and leaves: the floor seen again replaces it in one scan.
+        let floor: Vec<_> = obj.iter().map(|&(x, y, _)| (x, y, 0.0)).collect();
+        let st = scan(&mut g, &floor);
+        assert_eq!(st.replaced_cells, 16);
+        for m in -2..6 {
+            for n in -2..6 {
+                assert_eq!(g.obstacle(m, n), 0, "cell {m},{n}");
+            }
+        }
+    }
+
+    #[test]
+    fn forgetting_only_touches_the_square() {
+        let mut g = grid();
+        g.set_obstacle(0, 0, 3);
+        g.set_obstacle(200, 0, 3);
+        g.set_obstacle(-149, 150, 1);
+        g.set_obstacle(-150, 149, 1);
+        g.set_obstacle(5, 5, 0);
+        assert_eq!(g.forget_square(0, 0, 300), 2);
+        assert_eq!(g.obstacle(0, 0), 2);
+        assert_eq!(g.obstacle(200, 0), 3);
+        assert_eq!(g.obstacle(-150, 149), 0, "the square's corner fades to free");
+        assert_eq!(g.obstacle(-149, 150), 1, "n = 150 is outside the square −150..149");
+        assert_eq!(g.obstacle(5, 5), 0);
+    }
+
+    #[test]
+    fn degraded_defers_far_cells_and_catches_up() {
+        let mut g = grid();
+        let near = Some(NearFilter { x_m: 0.0, y_m: 0.0, radius_m: 1.0 });
+        let mut st = GridScanStats::default();
+        g.begin_scan();
+        g.add_point(0.3, 0.0, 0.1, &mut st);
+        g.add_point(3.0, 0.0, 0.1, &mut st);
+        g.end_scan(near, &mut st);
+        assert_eq!(st.deferred_cells, 1);
+        assert!(g.smoothed_m(10, 0).is_some());
+        assert!(g.smoothed_m(100, 0).is_none(), "deferred");
+        assert!(g.raw_m(100, 0).is_some(), "but its height is kept");
+        let mut st = GridScanStats::default();
+        g.begin_scan();
+        g.end_scan(None, &mut st);
+        assert_eq!(st.backlog_done, 1);
+        assert!(g.smoothed_m(100, 0).is_some());
+    }
+}
