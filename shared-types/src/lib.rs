@@ -174,12 +174,32 @@ impl ScanPacket {
         if n == 0 {
             return self.first_beam_stamp_ns;
         }
-        let last = self.last_beam_phase();
+        self.stamp_at_phase_ns(self.beam_phase(j.min(n - 1)), self.last_beam_phase())
+    }
+
+    /// [`Self::beam_stamp_ns`] of the beam whose phase is `phase`, given
+    /// `last_phase` = [`Self::last_beam_phase`]; bit for bit the same time.
+    /// For consumers that time every beam of many scans: the phases depend
+    /// only on `value_count`, `interlace` and `field_of_view_deg`, so they
+    /// can be kept from [`Self::beam_phase_table`] while those repeat.
+    #[inline]
+    pub fn stamp_at_phase_ns(&self, phase: f64, last_phase: f64) -> u64 {
         let span = self.last_beam_stamp_ns.saturating_sub(self.first_beam_stamp_ns) as f64;
-        if last <= 0.0 {
+        if last_phase <= 0.0 {
             return self.first_beam_stamp_ns;
         }
-        self.first_beam_stamp_ns + (span * self.beam_phase(j.min(n - 1)) / last + 0.5) as u64
+        self.first_beam_stamp_ns + (span * phase / last_phase + 0.5) as u64
+    }
+
+    /// Writes the scan phase of beams `0..value_count` (as far as `phases`
+    /// reaches) into `phases` and returns [`Self::last_beam_phase`]; see
+    /// [`Self::stamp_at_phase_ns`].
+    pub fn beam_phase_table(&self, phases: &mut [f64]) -> f64 {
+        let n = usize::from(self.value_count).min(phases.len());
+        for (j, p) in phases[..n].iter_mut().enumerate() {
+            *p = self.beam_phase(j);
+        }
+        self.last_beam_phase()
     }
 
     /// Phase of the beam measured last (in revolutions since beam 0).
@@ -653,6 +673,24 @@ mod tests {
         // Times within one revolution increase with the beam angle.
         assert!(p.beam_stamp_ns(2) > p.beam_stamp_ns(0));
         assert!(p.beam_stamp_ns(3) > p.beam_stamp_ns(1));
+    }
+
+    #[test]
+    fn phase_table_times_equal_beam_stamp_ns() {
+        let mut phases = [0.0f64; MAX_BEAMS];
+        for (count, interlace, fov) in [(361u16, 2u8, 180u16), (181, 1, 180), (401, 4, 100), (201, 2, 100), (1, 1, 180)]
+        {
+            let mut p = packet_361();
+            p.value_count = count;
+            p.interlace = interlace;
+            p.field_of_view_deg = fov;
+            p.last_beam_stamp_ns = p.first_beam_stamp_ns + 26_654_321;
+            let last = p.beam_phase_table(&mut phases);
+            assert_eq!(last.to_bits(), p.last_beam_phase().to_bits());
+            for (j, &phase) in phases[..usize::from(count)].iter().enumerate() {
+                assert_eq!(p.stamp_at_phase_ns(phase, last), p.beam_stamp_ns(j), "{count}/{interlace}: beam {j}");
+            }
+        }
     }
 
     #[test]

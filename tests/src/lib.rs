@@ -90,6 +90,13 @@ impl ChildGuard {
         Self { child, name: name.to_string() }
     }
 
+    /// Spawns with stderr (where the processes log) going to the file `log`,
+    /// for asserting on the logs and printing them when a test fails.
+    pub fn spawn_logged(name: &str, cmd: &mut Command, log: &Path) -> Self {
+        let file = std::fs::File::create(log).unwrap_or_else(|e| panic!("cannot create {}: {e}", log.display()));
+        Self::spawn(name, cmd.stderr(file))
+    }
+
     pub fn pid(&self) -> i32 {
         self.child.id() as i32
     }
@@ -120,4 +127,42 @@ impl Drop for ChildGuard {
             let _ = self.child.wait();
         }
     }
+}
+
+/// Everything `consumer` receives within `secs` (polled every 5 ms).
+pub fn collect_for<T>(consumer: &tilt3d_common::ipc::Consumer<T>, secs: f64) -> Vec<T>
+where
+    T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy + 'static,
+{
+    let end = std::time::Instant::now() + std::time::Duration::from_secs_f64(secs);
+    let mut out = Vec::new();
+    while std::time::Instant::now() < end {
+        consumer.drain(|s| out.push(*s)).expect("consumer drain");
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    out
+}
+
+/// The text of a log written by [`ChildGuard::spawn_logged`] (empty when
+/// there is none yet).
+pub fn read_log(log: &Path) -> String {
+    std::fs::read_to_string(log).unwrap_or_default()
+}
+
+/// The children of `ppid` as (pid, command name), from /proc.
+pub fn children_of(ppid: u32) -> Vec<(u32, String)> {
+    let mut out = Vec::new();
+    let Ok(dir) = std::fs::read_dir("/proc") else { return out };
+    for e in dir.flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else { continue };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else { continue };
+        // pid (comm) state ppid ...; comm may contain spaces: split at the last ')'.
+        let Some(close) = stat.rfind(')') else { continue };
+        let comm = stat[stat.find('(').map_or(0, |i| i + 1)..close].to_string();
+        let ppid_of = stat[close + 1..].split_whitespace().nth(1).and_then(|s| s.parse::<u32>().ok());
+        if ppid_of == Some(ppid) {
+            out.push((pid, comm));
+        }
+    }
+    out
 }

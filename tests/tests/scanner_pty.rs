@@ -312,10 +312,7 @@ impl Host {
         let end = Instant::now() + within;
         let mut buf = [0u8; 512];
         while Instant::now() < end && !until(&got) {
-            let n = match std::io::Read::read(&mut self.port, &mut buf) {
-                Ok(n) => n,
-                Err(_) => 0,
-            };
+            let n = std::io::Read::read(&mut self.port, &mut buf).unwrap_or_default();
             let mut input: &[u8] = &buf[..n];
             while let Some(ev) = self.dec.decode(&mut input) {
                 match ev {

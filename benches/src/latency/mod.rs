@@ -437,7 +437,8 @@ pub fn run(args: &LatencyArgs) -> Result<LatencyReport> {
     };
     let robot = world::bench_robot_config(
         template,
-        run_dir.join("iox2"),
+        // Short: iceoryx2's event sockets live under it (108-byte limit).
+        std::env::temp_dir().join(format!("t3dbench-{}", std::process::id())),
         format!("{}{}_", crate::RUN_PREFIX, std::process::id()),
         realtime.clone(),
     );

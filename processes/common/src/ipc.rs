@@ -85,7 +85,8 @@ impl Qos {
             services::TURNTABLE_STATE => Qos { history: 8 * ipc.scan_history, buffer: 8 * ipc.scan_history, ..base },
             services::POSE => Qos { history: 4 * ipc.scan_history, buffer: 4 * ipc.scan_history, ..base },
             services::MAP_TILE => Qos { history: 1, buffer: 2, ..base },
-            services::FLATNESS => Qos { history: 1, buffer: 8, ..base },
+            // Navigation and the tools read every verdict: 2.5 s of them queue up.
+            services::FLATNESS => Qos { history: 1, buffer: 64, ..base },
             services::HEARTBEAT => Qos { history: 8, buffer: 32, max_publishers: 24, max_subscribers: 8, ..base },
             _ => base,
         }

@@ -49,6 +49,10 @@ pub struct LaunchFile {
     pub status_period_ms: u64,
     #[serde(default)]
     pub restart: RestartPolicy,
+    /// Extra command-line arguments per process (`sim`, `scanner`,
+    /// `turntable`, `pose`, `mapper`), e.g. `mapper = ["--inject-delay-ms", "25"]`.
+    #[serde(default)]
+    pub extra_args: std::collections::BTreeMap<String, Vec<String>>,
 }
 
 fn default_extra_time() -> f64 {
@@ -104,6 +108,7 @@ pub struct LaunchPlan {
     pub extra_time_s: f64,
     pub status_period_ms: u64,
     pub restart: RestartPolicy,
+    pub extra_args: std::collections::BTreeMap<String, Vec<String>>,
 }
 
 impl LaunchPlan {
@@ -124,6 +129,14 @@ impl LaunchPlan {
             }
             v.positive("healthy_after_s", file.restart.healthy_after_s);
         });
+        for name in file.extra_args.keys() {
+            if !["sim", "scanner", "turntable", "pose", "mapper"].contains(&name.as_str()) {
+                v.push(
+                    &format!("extra_args.{name}"),
+                    "is not a process of the group (sim, scanner, turntable, pose, mapper)",
+                );
+            }
+        }
         if !v.is_empty() {
             let msg = match v.into_result("") {
                 Err(tilt3d_config::ConfigError::Invalid { violations, .. }) => violations,
@@ -190,14 +203,15 @@ impl LaunchPlan {
             extra_time_s: file.extra_time_s,
             status_period_ms: file.status_period_ms,
             restart: file.restart,
+            extra_args: file.extra_args,
         };
         plan.bind_to_run_dir(file.isolate_ipc);
         Ok(plan)
     }
 
     /// Points every path of the robot configuration into the run directory:
-    /// the simulator's device links, the map export, the checkpoint, and
-    /// (when isolated) the iceoryx2 root and prefix.
+    /// the simulator's device links, the map export, the checkpoint, the pose
+    /// state file, and (when isolated) the iceoryx2 root and prefix.
     fn bind_to_run_dir(&mut self, isolate_ipc: bool) {
         let dev = self.run_dir.join("dev");
         self.robot.scanner.device = dev.join("lms291");
@@ -205,6 +219,7 @@ impl LaunchPlan {
         self.robot.pose.device = dev.join("base");
         self.robot.mapper.export_dir = self.run_dir.join("map");
         self.robot.mapper.checkpoint_path = self.run_dir.join("mapper.ckpt");
+        self.robot.pose.state_path = self.run_dir.join("pose.state");
         if isolate_ipc {
             // A short root: iceoryx2's event sockets live under it, and Unix
             // socket paths are limited to 108 bytes.
@@ -260,6 +275,7 @@ mod tests {
         assert_eq!(plan.robot.scanner.baud, 38400, "the robot file's settings survive");
         assert_eq!(plan.robot.scanner.device, plan.run_dir.join("dev/lms291"));
         assert_eq!(plan.robot.mapper.export_dir, plan.run_dir.join("map"));
+        assert_eq!(plan.robot.pose.state_path, plan.run_dir.join("pose.state"));
         assert!(plan.robot.ipc.root_path.as_os_str().len() < 40, "socket paths must stay short");
         assert_ne!(plan.robot.ipc.root_path, tilt3d_config::IpcConfig::default().root_path);
         plan.check().unwrap();
@@ -289,6 +305,18 @@ mod tests {
         );
         let err = LaunchPlan::load(&lf, None, None).unwrap_err().to_string();
         assert!(err.contains("duration_s") && err.contains("world.toml"), "{err}");
+    }
+
+    #[test]
+    fn extra_args_for_an_unknown_process_are_named() {
+        let d = tempfile::tempdir().unwrap();
+        let lf = write(
+            d.path(),
+            "launch.toml",
+            "scenario = \"w.toml\"\nrobot_config = \"r.toml\"\nout_dir = \"o\"\n[extra_args]\nmaper = [\"-v\"]\n",
+        );
+        let err = LaunchPlan::load(&lf, None, None).unwrap_err().to_string();
+        assert!(err.contains("extra_args.maper"), "{err}");
     }
 
     #[test]

@@ -87,6 +87,9 @@ pub fn run(plan: &LaunchPlan) -> Result<RunSummary> {
         let _ = std::fs::remove_dir_all(plan.run_dir.join(sub));
     }
     let _ = std::fs::remove_file(&plan.robot.mapper.checkpoint_path);
+    // A new run's pose starts at the scenario's start, not where the last
+    // run's dead reckoning ended (restarts within this run resume from it).
+    let _ = std::fs::remove_file(&plan.robot.pose.state_path);
     std::fs::create_dir_all(plan.device_dir()).with_context(|| format!("creating {}", plan.device_dir().display()))?;
     std::fs::create_dir_all(plan.run_dir.join("logs"))?;
     std::fs::create_dir_all(&plan.robot.ipc.root_path)?;
@@ -99,7 +102,10 @@ pub fn run(plan: &LaunchPlan) -> Result<RunSummary> {
 
     let dev = plan.device_dir();
     let links = [dev.join("lms291"), dev.join("turntable"), dev.join("base")];
-    let sim_args: Vec<OsString> = vec![
+    let extra = |name: &str| -> Vec<OsString> {
+        plan.extra_args.get(name).map(|a| a.iter().map(OsString::from).collect()).unwrap_or_default()
+    };
+    let mut sim_args: Vec<OsString> = vec![
         "online".into(),
         plan.scenario_path.clone().into(),
         "--lms-link".into(),
@@ -113,6 +119,7 @@ pub fn run(plan: &LaunchPlan) -> Result<RunSummary> {
         // The launcher ends the run (after its extra time), not the simulator.
         "--forever".into(),
     ];
+    sim_args.extend(extra("sim"));
     report(&sup.add(ProcessSpec {
         name: "sim".into(),
         program: sibling_binary("tilt3d-sim"),
@@ -143,6 +150,7 @@ pub fn run(plan: &LaunchPlan) -> Result<RunSummary> {
             }
             _ => {}
         }
+        args.extend(extra(name));
         report(&sup.add(ProcessSpec {
             name: name.into(),
             program: sibling_binary(&format!("tilt3d-{name}")),

@@ -10,7 +10,7 @@
 use tilt3d_config::FlatnessConfig;
 use tilt3d_shared_types::{ELEVATION_UNKNOWN, FlatnessVerdict, GridTile, OBSTACLE_UNKNOWN, StripState, TILE_CELLS};
 
-use crate::grid::{ElevationGrid, height_steps};
+use crate::grid::{ElevationGrid, IndexTracker, StripReader, height_steps};
 
 /// Eq. 14 on one observation of a cell: above the threshold the memory grows
 /// by `obstacle_increment` (default 2) up to `obstacle_cap` (9); at or below
@@ -48,37 +48,20 @@ pub struct StripSummary {
 /// otherwise unknown when more than `strip_max_unknown_fraction` of the
 /// cells are unknown; otherwise free.
 pub fn judge_strip(grid: &ElevationGrid, cfg: &FlatnessConfig, pose: &PlanarPose) -> (StripState, StripSummary) {
-    let cell = grid.cell_m();
-    let (s, c) = pose.heading_deg.to_radians().sin_cos();
-    let mut sum = StripSummary::default();
-    let half = f64::from(cfg.strip_width_cells) / 2.0;
-    for a in 0..cfg.strip_depth_cells {
-        let ahead = cfg.strip_offset_m + (f64::from(a) + 0.5) * cell;
-        for b in 0..cfg.strip_width_cells {
-            let left = (f64::from(b) + 0.5 - half) * cell;
-            let x = pose.x_m + c * ahead - s * left;
-            let y = pose.y_m + s * ahead + c * left;
-            let Some((m, n)) = grid.cell_of(x, y) else {
-                sum.unknown_cells = sum.unknown_cells.saturating_add(1);
-                continue;
-            };
-            let Some((mem, height, gradient)) = grid.strip_cell(m, n) else {
-                sum.unknown_cells = sum.unknown_cells.saturating_add(1);
-                continue;
-            };
-            if mem >= 1 {
-                sum.obstacle_cells = sum.obstacle_cells.saturating_add(1);
-            }
-            if height.is_none() {
-                sum.unknown_cells = sum.unknown_cells.saturating_add(1);
-            } else {
-                sum.known_cells = sum.known_cells.saturating_add(1);
-                if let Some(g) = gradient {
-                    sum.worst_gradient_cm = sum.worst_gradient_cm.max(g * 100.0);
-                }
-            }
-        }
-    }
+    let (obstacle, known, worst_gradient_cm) = if grid.smoothing.blind_area == tilt3d_config::BlindAreaPolicy::Zero {
+        strip_counts::<true>(grid, cfg, pose)
+    } else {
+        strip_counts::<false>(grid, cfg, pose)
+    };
+    // Every cell is known or unknown (off the map, in no chunk, or NaN).
+    let unknown = cfg.strip_width_cells * cfg.strip_depth_cells - known;
+    let sat = |v: u32| v.min(u32::from(u16::MAX)) as u16;
+    let sum = StripSummary {
+        obstacle_cells: sat(obstacle),
+        unknown_cells: sat(unknown),
+        known_cells: sat(known),
+        worst_gradient_cm,
+    };
     let total = f64::from(cfg.strip_width_cells * cfg.strip_depth_cells);
     let state = if sum.obstacle_cells > 0 {
         StripState::Obstacle
@@ -88,6 +71,56 @@ pub fn judge_strip(grid: &ElevationGrid, cfg: &FlatnessConfig, pose: &PlanarPose
         StripState::Free
     };
     (state, sum)
+}
+
+/// The strip's (obstacle cells, known cells, worst gradient in cm), without
+/// per-cell branches (known/unknown is data, not a pattern the CPU can
+/// predict). The order of the cells does not matter (counts and a maximum).
+fn strip_counts<const ZERO_BLIND: bool>(
+    grid: &ElevationGrid,
+    cfg: &FlatnessConfig,
+    pose: &PlanarPose,
+) -> (u32, u32, f32) {
+    let (cell, inv_cell) = (grid.cell_m(), grid.inv_cell_m());
+    let (s, c) = pose.heading_deg.to_radians().sin_cos();
+    let half = f64::from(cfg.strip_width_cells) / 2.0;
+    let mut cells = StripReader::<ZERO_BLIND>::new(grid);
+    let (mut obstacle, mut known) = (0u32, 0u32);
+    let mut worst_cm = StripSummary::default().worst_gradient_cm;
+    // The lateral terms s·left and c·left per column, a block at a time:
+    // x = (x_r + c·ahead) − s·left and y = (y_r + s·ahead) + c·left as the
+    // per-cell expressions evaluate them.
+    const BLOCK: usize = 128;
+    let (mut s_left, mut c_left) = ([0.0f64; BLOCK], [0.0f64; BLOCK]);
+    let width = cfg.strip_width_cells as usize;
+    for b0 in (0..width).step_by(BLOCK) {
+        let cols = BLOCK.min(width - b0);
+        for k in 0..cols {
+            let left = ((b0 + k) as f64 + 0.5 - half) * cell;
+            s_left[k] = s * left;
+            c_left[k] = c * left;
+        }
+        for a in 0..cfg.strip_depth_cells {
+            let ahead = cfg.strip_offset_m + (f64::from(a) + 0.5) * cell;
+            let (x_row, y_row) = (pose.x_m + c * ahead, pose.y_m + s * ahead);
+            // Eq. 8 as ElevationGrid::cell_of, from the row's previous cell.
+            let (mut mt, mut nt) = (IndexTracker::new(), IndexTracker::new());
+            for (&sl, &cl) in s_left[..cols].iter().zip(&c_left[..cols]) {
+                // Off the map: unknown.
+                let Some(m) = mt.index(x_row - sl, cell, inv_cell) else { continue };
+                let Some(n) = nt.index(y_row + cl, cell, inv_cell) else { continue };
+                // No chunk: (−1, NaN, NaN), an unknown cell like any other.
+                let (mem, height, gradient) = cells.read(m, n);
+                obstacle += u32::from(mem >= 1);
+                known += u32::from(!height.is_nan());
+                // NaN (no gradient, or an unknown cell) never compares greater:
+                // the maximum of the known gradients (all ≥ +0) as f32::max.
+                let g_cm = gradient * 100.0;
+                worst_cm = if g_cm > worst_cm { g_cm } else { worst_cm };
+            }
+        }
+    }
+    (obstacle, known, worst_cm)
 }
 
 /// Fills a [`FlatnessVerdict`]'s strip fields (the caller sets `seq`,

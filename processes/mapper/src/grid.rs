@@ -14,8 +14,10 @@
 //! chunk of a cell is an arithmetic shift, correct for negatives), allocated
 //! when a point or a smoothing sum first lands in them: memory grows with the
 //! explored area. Chunks live in an arena indexed by a hash map of chunk
-//! coordinates, fronted by a small direct-mapped cache; a scan touches a few
-//! chunks, so its cost does not depend on how many exist.
+//! coordinates, fronted by a small direct-mapped cache that also remembers
+//! chunks that do not exist; a scan touches a few chunks, so its cost does
+//! not depend on how many exist. The per-scan work lists carry each cell's
+//! arena and local index, so a cell is looked up once per scan.
 //!
 //! **How points combine in a cell.** Within one scan the points falling in a
 //! cell form one observation: their mean if they spread by at most
@@ -31,9 +33,13 @@
 //!
 //! **Which cells a scan recomputes.** Cells whose height changed (touched),
 //! their median window, the Gaussian window of every changed median (the
-//! sums are incremental, see [`crate::smoothing`]); the gradient and the
-//! obstacle memory are updated on every cell whose smoothed height was
-//! recomputed: that is this scan's observation of those cells (Eq. 14).
+//! sums are incremental, see [`crate::smoothing`]). The Eq. 13 gradient is
+//! stored per cell and refreshed within one cell of every smoothed height
+//! that may have changed (under `BlindAreaPolicy::Zero` also along the
+//! border of a new chunk), so Eq. 14 and the front strip read it instead
+//! of recomputing it. The obstacle memory is updated on every cell whose
+//! smoothed height was recomputed, and on touched cells below ε: that is
+//! this scan's observation of those cells (Eq. 14).
 
 use std::cell::Cell;
 use std::collections::HashMap;
@@ -42,7 +48,7 @@ use std::hash::{BuildHasherDefault, Hasher};
 use tilt3d_config::{BlindAreaPolicy, FlatnessConfig, GridConfig, SmoothingConfig};
 
 use crate::flatness::obstacle_update;
-use crate::smoothing::{GaussianKernel, MAX_MEDIAN_WINDOW, median_in_place};
+use crate::smoothing::{GaussianKernel, MAX_MEDIAN_WINDOW, median_of};
 
 /// Eq. 8 with floor: the index of coordinate `v_m` in cells of `cell_m`.
 /// `None` when the result does not fit (non-finite or absurdly far).
@@ -58,6 +64,88 @@ pub fn cell_index(v_m: f64, cell_m: f64) -> Option<i32> {
     Some(if f64::from(t) > q { t - 1 } else { t })
 }
 
+/// [`cell_index`] with a multiply by `inv_cell_m` = 1 / `cell_m` instead of
+/// the division, the same index: the product differs from the correctly
+/// rounded quotient by a few ulps, so both floor to the same integer unless
+/// they lie that close to one; then (and for large or non-finite values)
+/// the division decides.
+#[inline]
+pub fn cell_index_fast(v_m: f64, cell_m: f64, inv_cell_m: f64) -> Option<i32> {
+    let q = v_m * inv_cell_m;
+    // The reciprocal and the product each round once, the quotient once: the
+    // two differ by < 3·2⁻⁵³·|q|, below 2⁻²³ < 1e-6 for |q| < 2²⁹.
+    if q.abs() < f64::from(1i32 << 29) {
+        let t = q as i32;
+        let f = if f64::from(t) > q { t - 1 } else { t };
+        // Exact: q and f are within 1 of each other and ulp(q) ≤ 1.
+        let frac = q - f64::from(f);
+        if frac > 1e-6 && frac < 1.0 - 1e-6 {
+            return Some(f);
+        }
+    }
+    cell_index_cold(v_m, cell_m)
+}
+
+/// [`cell_index`] for a sequence of nearby coordinates (along a row of the
+/// front strip, one cell apart): the index is looked for next to the
+/// previous one, which costs compares instead of a float → int conversion.
+/// Same index, by the margin argument of [`cell_index_fast`].
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct IndexTracker {
+    index: i32,
+    /// `index` as f64 (exact).
+    index_f: f64,
+}
+
+impl IndexTracker {
+    pub(crate) fn new() -> Self {
+        Self { index: 0, index_f: 0.0 }
+    }
+
+    #[inline]
+    pub(crate) fn index(&mut self, v_m: f64, cell_m: f64, inv_cell_m: f64) -> Option<i32> {
+        let q = v_m * inv_cell_m;
+        let k = self.index + i32::from(q >= self.index_f + 1.0) - i32::from(q < self.index_f);
+        let k_f = f64::from(k);
+        let frac = q - k_f;
+        if q.abs() < f64::from(1i32 << 29) && frac > 1e-6 && frac < 1.0 - 1e-6 {
+            self.index = k;
+            self.index_f = k_f;
+            return Some(k);
+        }
+        let k = cell_index_fast(v_m, cell_m, inv_cell_m)?;
+        self.index = k;
+        self.index_f = f64::from(k);
+        Some(k)
+    }
+}
+
+#[cold]
+#[inline(never)]
+fn cell_index_cold(v_m: f64, cell_m: f64) -> Option<i32> {
+    cell_index(v_m, cell_m)
+}
+
+/// Eq. 13 on one 3 × 3 window: the largest |difference| between the centre
+/// height `h` and a known neighbour, `None` when the centre or every
+/// neighbour is unknown (NaN; read as 0 under `ZERO_BLIND`). The maximum is
+/// a plain compare-select from −1: an unknown neighbour's NaN difference
+/// never compares greater, and the differences are ≥ +0.
+#[inline(always)]
+fn window_gradient<const ZERO_BLIND: bool>(h: f32, around: [f32; 8]) -> Option<f32> {
+    let read = |v: f32| if ZERO_BLIND && v.is_nan() { 0.0 } else { v };
+    let h = read(h);
+    if h.is_nan() {
+        return None;
+    }
+    let mut g = -1.0f32;
+    for v in around {
+        let d = (read(v) - h).abs();
+        g = if d > g { d } else { g };
+    }
+    (g >= 0.0).then_some(g)
+}
+
 /// Eq. 8 height quantisation ⌊z / step⌋, saturated to i16 (never the
 /// unknown code `i16::MIN`).
 pub fn height_steps(z_m: f64, step_m: f64) -> i16 {
@@ -70,6 +158,7 @@ const MEDIAN_DIRTY: u8 = 2;
 const SMOOTH_DIRTY: u8 = 4;
 const IN_BACKLOG: u8 = 8;
 const UPDATED: u8 = 16;
+const GRAD_DIRTY: u8 = 32;
 
 /// One chunk: per-cell arrays, row-major (local row = m mod side).
 #[derive(Debug, Clone)]
@@ -92,12 +181,21 @@ pub(crate) struct Chunk {
     pub(crate) smooth: Box<[f32]>,
     /// Obstacle memory of Eq. 14: −1 unknown, 0 free, 1..cap obstacle.
     pub(crate) obstacle: Box<[i8]>,
+    /// Eq. 13 gradient of the smoothed heights with the blind-area policy
+    /// ([`ElevationGrid::gradient_m`]), metres; NaN = none. Kept current
+    /// whenever a smoothed height in the cell's 3 × 3 window changes (and,
+    /// under `Zero`, when a neighbouring chunk appears), so Eq. 14 and the
+    /// front strip read it instead of recomputing it per cell and call.
+    pub(crate) grad: Box<[f32]>,
     flags: Box<[u8]>,
     slot: Box<[u16]>,
 }
 
 impl Chunk {
-    fn new(cm: i32, cn: i32, cells: usize) -> Self {
+    /// `zero_blind`: under `BlindAreaPolicy::Zero` every cell of a new chunk
+    /// reads height 0, so its gradient starts at 0 (border cells are then
+    /// refreshed against the neighbouring chunks).
+    fn new(cm: i32, cn: i32, cells: usize, zero_blind: bool) -> Self {
         Self {
             cm,
             cn,
@@ -110,6 +208,7 @@ impl Chunk {
             known: vec![0; cells].into_boxed_slice(),
             smooth: vec![f32::NAN; cells].into_boxed_slice(),
             obstacle: vec![-1; cells].into_boxed_slice(),
+            grad: vec![if zero_blind { 0.0 } else { f32::NAN }; cells].into_boxed_slice(),
             flags: vec![0; cells].into_boxed_slice(),
             slot: vec![0; cells].into_boxed_slice(),
         }
@@ -141,19 +240,76 @@ const CACHE_SLOTS: usize = 64;
 struct CacheEntry {
     cm: i32,
     cn: i32,
-    /// Arena index + 1; 0 = empty.
+    /// Arena index + 1; 0 = empty; [`CACHE_MISSING`] = chunk (cm, cn) does
+    /// not exist (so the unexplored cells the strip and the windows look at
+    /// do not hash into the map every time). Allocating a chunk overwrites
+    /// its own slot, so a negative entry never outlives its truth.
     idx: u32,
+}
+
+const CACHE_MISSING: u32 = u32::MAX;
+
+/// A cell and where it is stored. Arena indices are stable (chunks are
+/// only ever appended), so the per-scan work lists carry them instead of
+/// looking each cell up again at every step.
+#[derive(Debug, Clone, Copy)]
+struct CellAt {
+    m: i32,
+    n: i32,
+    ci: u32,
+    l: u32,
 }
 
 /// A point aggregated into one cell during the current scan.
 #[derive(Debug, Clone, Copy)]
 struct Touched {
-    m: i32,
-    n: i32,
+    at: CellAt,
     sum: f64,
     count: u32,
     min: f32,
     max: f32,
+}
+
+/// Reads cells for the front strip ([`crate::flatness::judge_strip`]) with a
+/// one-chunk memo (neighbouring strip cells share a chunk), for the grid's
+/// blind-area policy (`ZERO_BLIND`: `BlindAreaPolicy::Zero`).
+pub(crate) struct StripReader<'a, const ZERO_BLIND: bool> {
+    grid: &'a ElevationGrid,
+    shift: u32,
+    mask: i32,
+    side: i32,
+    /// Chunk coordinates of the memo; never a real chunk's at first (real
+    /// ones are within ±2³⁰ cells >> 3).
+    key: (i32, i32),
+    /// The memo's chunk; `None`: no such chunk.
+    chunk: Option<&'a Chunk>,
+}
+
+impl<'a, const ZERO_BLIND: bool> StripReader<'a, ZERO_BLIND> {
+    pub(crate) fn new(grid: &'a ElevationGrid) -> Self {
+        debug_assert_eq!(ZERO_BLIND, grid.zero_blind());
+        let (shift, mask, side) = (grid.shift, grid.mask, grid.side);
+        Self { grid, shift, mask, side, key: (i32::MIN, i32::MIN), chunk: None }
+    }
+
+    /// [`ElevationGrid::strip_cell`] without the options: (obstacle memory,
+    /// height with the blind policy, Eq. 13 gradient) with NaN for none, and
+    /// (−1, NaN, NaN) when the chunk does not exist.
+    #[inline]
+    pub(crate) fn read(&mut self, m: i32, n: i32) -> (i8, f32, f32) {
+        let key = (m >> self.shift, n >> self.shift);
+        if key != self.key {
+            self.key = key;
+            self.chunk = self.grid.chunk_index(key.0, key.1).map(|i| &self.grid.chunks[i]);
+        }
+        let Some(c) = self.chunk else {
+            return (tilt3d_shared_types::OBSTACLE_UNKNOWN, f32::NAN, f32::NAN);
+        };
+        let l = ((m & self.mask) * self.side + (n & self.mask)) as usize;
+        let h = c.smooth[l];
+        // The stored gradient is NaN whenever the height is.
+        (c.obstacle[l], if ZERO_BLIND && h.is_nan() { 0.0 } else { h }, c.grad[l])
+    }
 }
 
 /// What one scan did to the grid.
@@ -198,6 +354,8 @@ pub struct ElevationGrid {
     pub(crate) grid: GridConfig,
     pub(crate) smoothing: SmoothingConfig,
     pub(crate) flatness: FlatnessConfig,
+    /// 1 / cell_m for [`cell_index_fast`].
+    inv_cell_m: f64,
     shift: u32,
     side: i32,
     mask: i32,
@@ -206,11 +364,16 @@ pub struct ElevationGrid {
     index: HashMap<(i32, i32), u32, BuildHasherDefault<ChunkHasher>>,
     cache: [Cell<CacheEntry>; CACHE_SLOTS],
     touched: Vec<Touched>,
-    seeds: Vec<(i32, i32)>,
+    seeds: Vec<CellAt>,
     /// Touched cells whose change was below ε: still observed (Eq. 14).
-    observed: Vec<(i32, i32)>,
-    median_dirty: Vec<(i32, i32)>,
-    smooth_dirty: Vec<(i32, i32)>,
+    observed: Vec<CellAt>,
+    median_dirty: Vec<CellAt>,
+    /// The medians that changed (beyond ε) this scan.
+    medians_changed: Vec<CellAt>,
+    smooth_dirty: Vec<CellAt>,
+    /// Cells whose stored gradient must be recomputed: a smoothed height in
+    /// their 3 × 3 window may have changed this scan.
+    grad_dirty: Vec<CellAt>,
     backlog: Vec<(i32, i32)>,
     backlog_head: usize,
     backlog_len: usize,
@@ -235,10 +398,13 @@ impl ElevationGrid {
         // The union of windows is far smaller than this bound in practice; cap
         // it where the bound exceeds what a scan's seeds could ever cover.
         let smooth_cap = smooth_cap.min(seeds_cap * ((2 * rm + 1) + 2 * kernel.radius as usize).pow(2));
+        // Gradient windows reach one cell further than the smoothed cells.
+        let grad_cap = seeds_cap * ((2 * rm + 1) + 2 * kernel.radius as usize + 2).pow(2);
         Self {
             grid: *grid,
             smoothing: *smoothing,
             flatness: *flatness,
+            inv_cell_m: 1.0 / grid.cell_m,
             shift: side.trailing_zeros(),
             side,
             mask: side - 1,
@@ -250,7 +416,9 @@ impl ElevationGrid {
             seeds: Vec::with_capacity(seeds_cap),
             observed: Vec::with_capacity(max_points_per_scan),
             median_dirty: Vec::with_capacity(median_cap),
+            medians_changed: Vec::with_capacity(median_cap),
             smooth_dirty: Vec::with_capacity(smooth_cap),
+            grad_dirty: Vec::with_capacity(grad_cap),
             backlog: Vec::with_capacity(BACKLOG_CAPACITY),
             backlog_head: 0,
             backlog_len: 0,
@@ -278,12 +446,17 @@ impl ElevationGrid {
     /// Bytes held by chunk cell arrays (memory grows with the explored area).
     pub fn chunk_bytes(&self) -> usize {
         let cells = (self.side * self.side) as usize;
-        self.chunks.len() * cells * (4 + 1 + 4 + 4 + 8 + 8 + 2 + 4 + 1 + 1 + 2)
+        self.chunks.len() * cells * (4 + 1 + 4 + 4 + 8 + 8 + 2 + 4 + 1 + 4 + 1 + 2)
+    }
+
+    pub(crate) fn inv_cell_m(&self) -> f64 {
+        self.inv_cell_m
     }
 
     /// Eq. 8 cell of a world point.
     pub fn cell_of(&self, x_m: f64, y_m: f64) -> Option<(i32, i32)> {
-        Some((cell_index(x_m, self.grid.cell_m)?, cell_index(y_m, self.grid.cell_m)?))
+        let (c, inv) = (self.grid.cell_m, self.inv_cell_m);
+        Some((cell_index_fast(x_m, c, inv)?, cell_index_fast(y_m, c, inv)?))
     }
 
     #[inline]
@@ -303,23 +476,80 @@ impl ElevationGrid {
         let slot = &self.cache[Self::cache_slot(cm, cn)];
         let e = slot.get();
         if e.idx != 0 && e.cm == cm && e.cn == cn {
-            return Some(e.idx as usize - 1);
+            return (e.idx != CACHE_MISSING).then(|| e.idx as usize - 1);
         }
-        let idx = *self.index.get(&(cm, cn))?;
+        let Some(&idx) = self.index.get(&(cm, cn)) else {
+            slot.set(CacheEntry { cm, cn, idx: CACHE_MISSING });
+            return None;
+        };
         slot.set(CacheEntry { cm, cn, idx: idx + 1 });
         Some(idx as usize)
     }
 
+    #[inline]
     fn chunk_index_or_alloc(&mut self, cm: i32, cn: i32, stats: &mut GridScanStats) -> usize {
-        if let Some(i) = self.chunk_index(cm, cn) {
-            return i;
+        match self.chunk_index(cm, cn) {
+            Some(i) => i,
+            None => self.alloc_chunk(cm, cn, stats),
         }
+    }
+
+    /// Appends chunk (cm, cn) (exploring new ground: off the steady-state path).
+    #[cold]
+    #[inline(never)]
+    fn alloc_chunk(&mut self, cm: i32, cn: i32, stats: &mut GridScanStats) -> usize {
         let idx = self.chunks.len();
-        self.chunks.push(Chunk::new(cm, cn, (self.side * self.side) as usize));
+        let zero_blind = self.zero_blind();
+        self.chunks.push(Chunk::new(cm, cn, (self.side * self.side) as usize, zero_blind));
         self.index.insert((cm, cn), idx as u32);
         self.cache[Self::cache_slot(cm, cn)].set(CacheEntry { cm, cn, idx: idx as u32 + 1 });
         stats.chunks_allocated += 1;
+        if zero_blind {
+            // Under `Zero` the new cells read 0 for their neighbours across
+            // the chunk border and vice versa: refresh the two-cell ring
+            // straddling the border (the interior starts at 0, see Chunk::new).
+            let (bm, bn) = (cm << self.shift, cn << self.shift);
+            for m in bm - 1..=bm + self.side {
+                let border_row = m <= bm || m >= bm + self.side - 1;
+                for n in bn - 1..=bn + self.side {
+                    if border_row || n <= bn || n >= bn + self.side - 1 {
+                        self.refresh_gradient(m, n);
+                    }
+                }
+            }
+        }
         idx
+    }
+
+    #[inline]
+    fn zero_blind(&self) -> bool {
+        self.smoothing.blind_area == BlindAreaPolicy::Zero
+    }
+
+    /// Eq. 13 of cell (m, n) as [`Self::gradient_m`] defines it, with one
+    /// chunk lookup when the 3 × 3 window lies inside the cell's chunk.
+    #[inline]
+    fn compute_gradient(&self, ci: usize, l: usize, m: i32, n: i32) -> Option<f32> {
+        if !self.inside(m, n, 1) {
+            return self.gradient_m(m, n);
+        }
+        let side = self.side as usize;
+        let w = &self.chunks[ci].smooth[l - side - 1..l + side + 2];
+        let (up, mid, down) = (&w[..3], &w[side..side + 3], &w[2 * side..2 * side + 3]);
+        let around = [up[0], up[1], up[2], mid[0], mid[2], down[0], down[1], down[2]];
+        if self.zero_blind() {
+            window_gradient::<true>(mid[1], around)
+        } else {
+            window_gradient::<false>(mid[1], around)
+        }
+    }
+
+    /// Recomputes the stored gradient of cell (m, n), if its chunk exists.
+    fn refresh_gradient(&mut self, m: i32, n: i32) {
+        if let Some((ci, l)) = self.locate(m, n) {
+            let g = self.compute_gradient(ci, l, m, n);
+            self.chunks[ci].grad[l] = g.unwrap_or(f32::NAN);
+        }
     }
 
     /// (arena index, local index) of cell (m, n), if its chunk exists.
@@ -350,15 +580,15 @@ impl ElevationGrid {
         if lm >= r && lm + r < self.side && ln >= r && ln + r < self.side {
             let Some((ci, centre)) = self.locate(m, n) else { return };
             let c = &self.chunks[ci];
-            for di in -r..=r {
+            for di in -r..r + 1 {
                 let row = (centre as i32 + di * self.side) as usize;
-                for dj in -r..=r {
+                for dj in -r..r + 1 {
                     f(c, (row as i32 + dj) as usize, di, dj);
                 }
             }
         } else {
-            for di in -r..=r {
-                for dj in -r..=r {
+            for di in -r..r + 1 {
+                for dj in -r..r + 1 {
                     if let Some((ci, l)) = self.locate(m + di, n + dj) {
                         f(&self.chunks[ci], l, di, dj);
                     }
@@ -376,20 +606,26 @@ impl ElevationGrid {
     /// Adds one world point (metres) to the current scan. `false` (and no
     /// effect) when it lies outside the map's height band or index range.
     pub fn add_point(&mut self, x_m: f64, y_m: f64, z_m: f64, stats: &mut GridScanStats) -> bool {
+        self.add_point_cell(x_m, y_m, z_m, stats).is_some()
+    }
+
+    /// [`Self::add_point`] returning the point's Eq. 8 cell when it was added.
+    pub fn add_point_cell(&mut self, x_m: f64, y_m: f64, z_m: f64, stats: &mut GridScanStats) -> Option<(i32, i32)> {
         if !(z_m >= self.grid.min_height_m && z_m <= self.grid.max_height_m) {
-            return false;
+            return None;
         }
-        let Some((m, n)) = self.cell_of(x_m, y_m) else { return false };
+        let (m, n) = self.cell_of(x_m, y_m)?;
         let z = z_m as f32;
         let (ci, l) = self.locate_or_alloc(m, n, stats);
         let c = &mut self.chunks[ci];
         if c.flags[l] & TOUCHED == 0 {
             if self.touched.len() == self.touched.capacity() {
-                return false; // more points than the scan's declared maximum
+                return None; // more points than the scan's declared maximum
             }
             c.flags[l] |= TOUCHED;
             c.slot[l] = self.touched.len() as u16;
-            self.touched.push(Touched { m, n, sum: f64::from(z), count: 1, min: z, max: z });
+            let at = CellAt { m, n, ci: ci as u32, l: l as u32 };
+            self.touched.push(Touched { at, sum: f64::from(z), count: 1, min: z, max: z });
         } else {
             let t = &mut self.touched[c.slot[l] as usize];
             t.sum += f64::from(z);
@@ -397,12 +633,12 @@ impl ElevationGrid {
             t.min = t.min.min(z);
             t.max = t.max.max(z);
         }
-        true
+        Some((m, n))
     }
 
     /// The cells that received points in the last scan.
     pub fn last_touched(&self) -> impl Iterator<Item = (i32, i32)> + '_ {
-        self.touched.iter().map(|t| (t.m, t.n))
+        self.touched.iter().map(|t| (t.at.m, t.at.n))
     }
 
     /// Ends the scan: folds the observations into the cell heights and runs
@@ -420,7 +656,7 @@ impl ElevationGrid {
         stats.touched_cells = self.touched.len() as u32;
         for k in 0..self.touched.len() {
             let t = self.touched[k];
-            let Some((ci, l)) = self.locate(t.m, t.n) else { continue };
+            let (ci, l) = (t.at.ci as usize, t.at.l as usize);
             let c = &mut self.chunks[ci];
             c.flags[l] &= !TOUCHED;
             let obs = if t.max - t.min > replace { t.max } else { (t.sum / f64::from(t.count)) as f32 };
@@ -444,12 +680,12 @@ impl ElevationGrid {
             // was still observed: its obstacle memory is updated (Eq. 14).
             let fed = c.seeded[l];
             if !fed.is_nan() && (c.est[l] - fed).abs() < eps.max(f32::MIN_POSITIVE) {
-                self.observed.push((t.m, t.n));
+                self.observed.push(t.at);
                 continue;
             }
             c.seeded[l] = c.est[l];
             let defer = near.is_some_and(|f| {
-                let (x, y) = ((f64::from(t.m) + 0.5) * cell, (f64::from(t.n) + 0.5) * cell);
+                let (x, y) = ((f64::from(t.at.m) + 0.5) * cell, (f64::from(t.at.n) + 0.5) * cell);
                 (x - f.x_m).hypot(y - f.y_m) > f.radius_m
             });
             if defer {
@@ -459,9 +695,9 @@ impl ElevationGrid {
                         c.flags[l] |= IN_BACKLOG;
                         let i = (self.backlog_head + self.backlog_len) % BACKLOG_CAPACITY;
                         if i == self.backlog.len() {
-                            self.backlog.push((t.m, t.n));
+                            self.backlog.push((t.at.m, t.at.n));
                         } else {
-                            self.backlog[i] = (t.m, t.n);
+                            self.backlog[i] = (t.at.m, t.at.n);
                         }
                         self.backlog_len += 1;
                     } else {
@@ -469,7 +705,7 @@ impl ElevationGrid {
                     }
                 }
             } else {
-                self.seeds.push((t.m, t.n));
+                self.seeds.push(t.at);
             }
         }
         self.touched.clear();
@@ -479,10 +715,11 @@ impl ElevationGrid {
                 let (m, n) = self.backlog[self.backlog_head];
                 self.backlog_head = (self.backlog_head + 1) % BACKLOG_CAPACITY;
                 self.backlog_len -= 1;
+                // A backlog cell was touched, so its chunk exists (chunks are never dropped).
                 if let Some((ci, l)) = self.locate(m, n) {
                     self.chunks[ci].flags[l] &= !IN_BACKLOG;
+                    self.seeds.push(CellAt { m, n, ci: ci as u32, l: l as u32 });
                 }
-                self.seeds.push((m, n));
                 done += 1;
             }
             stats.backlog_done = done as u32;
@@ -499,29 +736,28 @@ impl ElevationGrid {
         //    median; an unknown one is the Gaussian's to fill).
         self.median_dirty.clear();
         for k in 0..self.seeds.len() {
-            let (m, n) = self.seeds[k];
-            if self.inside(m, n, rm) {
-                let Some((ci, centre)) = self.locate(m, n) else { continue };
-                let c = &mut self.chunks[ci];
-                for di in -rm..=rm {
-                    for dj in -rm..=rm {
-                        let l = (centre as i32 + di * side + dj) as usize;
+            let s = self.seeds[k];
+            if self.inside(s.m, s.n, rm) {
+                let c = &mut self.chunks[s.ci as usize];
+                for di in -rm..rm + 1 {
+                    for dj in -rm..rm + 1 {
+                        let l = (s.l as i32 + di * side + dj) as usize;
                         if c.flags[l] & MEDIAN_DIRTY == 0 && !c.est[l].is_nan() {
                             c.flags[l] |= MEDIAN_DIRTY;
-                            self.median_dirty.push((m + di, n + dj));
+                            self.median_dirty.push(CellAt { m: s.m + di, n: s.n + dj, ci: s.ci, l: l as u32 });
                         }
                     }
                 }
                 continue;
             }
-            for di in -rm..=rm {
-                for dj in -rm..=rm {
-                    let (a, b) = (m + di, n + dj);
+            for di in -rm..rm + 1 {
+                for dj in -rm..rm + 1 {
+                    let (a, b) = (s.m + di, s.n + dj);
                     let Some((ci, l)) = self.locate(a, b) else { continue };
                     let c = &mut self.chunks[ci];
                     if c.flags[l] & MEDIAN_DIRTY == 0 && !c.est[l].is_nan() {
                         c.flags[l] |= MEDIAN_DIRTY;
-                        self.median_dirty.push((a, b));
+                        self.median_dirty.push(CellAt { m: a, n: b, ci: ci as u32, l: l as u32 });
                     }
                 }
             }
@@ -531,19 +767,35 @@ impl ElevationGrid {
         let r = self.kernel.radius;
         let kside = self.kernel.side();
         let eps = self.smoothing.propagate_epsilon_m as f32;
+        // Only vals[..cnt] is read, so one buffer serves every window.
+        let mut vals = [0f32; MAX_MEDIAN_WINDOW];
+        self.medians_changed.clear();
         for k in 0..self.median_dirty.len() {
-            let (m, n) = self.median_dirty[k];
-            let mut vals = [0f32; MAX_MEDIAN_WINDOW];
+            let d = self.median_dirty[k];
+            let (m, n, ci, l) = (d.m, d.n, d.ci as usize, d.l as usize);
             let mut cnt = 0usize;
-            self.for_window(m, n, rm, |c, l, _, _| {
-                let v = c.est[l];
-                if !v.is_nan() && cnt < MAX_MEDIAN_WINDOW {
-                    vals[cnt] = v;
-                    cnt += 1;
+            if self.inside(m, n, rm) {
+                let c = &self.chunks[ci];
+                let ws = (2 * rm + 1) as usize;
+                for di in -rm..rm + 1 {
+                    let t0 = (l as i32 + di * side - rm) as usize;
+                    for &v in &c.est[t0..t0 + ws] {
+                        if !v.is_nan() && cnt < MAX_MEDIAN_WINDOW {
+                            vals[cnt] = v;
+                            cnt += 1;
+                        }
+                    }
                 }
-            });
-            let Some(new) = median_in_place(&mut vals[..cnt]) else { continue };
-            let (ci, l) = self.locate(m, n).expect("dirty cell exists");
+            } else {
+                self.for_window(m, n, rm, |c, l, _, _| {
+                    let v = c.est[l];
+                    if !v.is_nan() && cnt < MAX_MEDIAN_WINDOW {
+                        vals[cnt] = v;
+                        cnt += 1;
+                    }
+                });
+            }
+            let Some(new) = median_of(&mut vals[..cnt]) else { continue };
             let c = &mut self.chunks[ci];
             c.flags[l] &= !MEDIAN_DIRTY;
             let old = c.median[l];
@@ -553,28 +805,42 @@ impl ElevationGrid {
             }
             c.median[l] = new;
             stats.medians_changed += 1;
+            // Never full: one entry per dirty median at most.
+            if self.medians_changed.len() < self.medians_changed.capacity() {
+                self.medians_changed.push(d);
+            }
             let delta = if became_known { f64::from(new) } else { f64::from(new) - f64::from(old) };
             if self.inside(m, n, r) {
+                // Row by row: one bounds check per row and layer.
                 let c = &mut self.chunks[ci];
-                for di in -r..=r {
-                    for dj in -r..=r {
-                        let w = self.kernel.weights[((di + r) * kside + (dj + r)) as usize];
-                        let t = (l as i32 + di * side + dj) as usize;
-                        c.num[t] += w * delta;
-                        if became_known {
-                            c.den[t] += w;
-                            c.known[t] = c.known[t].saturating_add(1);
+                let ks = kside as usize;
+                for (i, weights) in self.kernel.weights.chunks_exact(ks).enumerate() {
+                    let di = i as i32 - r;
+                    let t0 = (l as i32 + di * side - r) as usize;
+                    for (num, &w) in c.num[t0..t0 + ks].iter_mut().zip(weights) {
+                        *num += w * delta;
+                    }
+                    if became_known {
+                        for ((den, known), &w) in
+                            c.den[t0..t0 + ks].iter_mut().zip(&mut c.known[t0..t0 + ks]).zip(weights)
+                        {
+                            *den += w;
+                            *known = known.saturating_add(1);
                         }
-                        if c.flags[t] & SMOOTH_DIRTY == 0 && self.smooth_dirty.len() < self.smooth_dirty.capacity() {
-                            c.flags[t] |= SMOOTH_DIRTY;
-                            self.smooth_dirty.push((m + di, n + dj));
+                    }
+                    for (j, flag) in c.flags[t0..t0 + ks].iter_mut().enumerate() {
+                        if *flag & SMOOTH_DIRTY == 0 && self.smooth_dirty.len() < self.smooth_dirty.capacity() {
+                            *flag |= SMOOTH_DIRTY;
+                            let dj = j as i32 - r;
+                            let t = (t0 + j) as u32;
+                            self.smooth_dirty.push(CellAt { m: m + di, n: n + dj, ci: ci as u32, l: t });
                         }
                     }
                 }
                 continue;
             }
-            for di in -r..=r {
-                for dj in -r..=r {
+            for di in -r..r + 1 {
+                for dj in -r..r + 1 {
                     let w = self.kernel.weight(di, dj);
                     let (ci, t) = self.locate_or_alloc(m + di, n + dj, stats);
                     let c = &mut self.chunks[ci];
@@ -587,7 +853,7 @@ impl ElevationGrid {
                     // keeps "no allocation" over completeness if it were.
                     if c.flags[t] & SMOOTH_DIRTY == 0 && self.smooth_dirty.len() < self.smooth_dirty.capacity() {
                         c.flags[t] |= SMOOTH_DIRTY;
-                        self.smooth_dirty.push((m + di, n + dj));
+                        self.smooth_dirty.push(CellAt { m: m + di, n: n + dj, ci: ci as u32, l: t as u32 });
                     }
                 }
             }
@@ -595,8 +861,8 @@ impl ElevationGrid {
         // 3. Smoothed heights (Eq. 12) of every cell whose sums changed.
         let min_fill = self.smoothing.min_known_for_fill as u16;
         for k in 0..self.smooth_dirty.len() {
-            let (m, n) = self.smooth_dirty[k];
-            let (ci, l) = self.locate(m, n).expect("dirty cell exists");
+            let d = self.smooth_dirty[k];
+            let (ci, l) = (d.ci as usize, d.l as usize);
             let c = &mut self.chunks[ci];
             let has_own = !c.median[l].is_nan();
             c.smooth[l] = if (has_own || c.known[l] >= min_fill) && c.den[l] > 0.0 {
@@ -606,39 +872,39 @@ impl ElevationGrid {
             };
         }
         stats.smoothed_cells = self.smooth_dirty.len() as u32;
-        // 4. Gradient (Eq. 13) and obstacle memory (Eq. 14) on those cells:
-        //    this scan's observation of them.
+        // A smoothed height changes only within R of a changed median, so
+        // the gradients to refresh lie within R + 1 of one (a superset of the
+        // cells next to a changed height: recomputing a gradient whose window
+        // did not change gives the same value). Marked once every chunk the
+        // sums reach exists.
+        self.grad_dirty.clear();
+        for k in 0..self.medians_changed.len() {
+            let d = self.medians_changed[k];
+            self.mark_gradient_window(d, r + 1);
+        }
+        // 4. Gradient (Eq. 13) of every cell whose window changed...
+        for k in 0..self.grad_dirty.len() {
+            let d = self.grad_dirty[k];
+            let (ci, l) = (d.ci as usize, d.l as usize);
+            let g = self.compute_gradient(ci, l, d.m, d.n);
+            let c = &mut self.chunks[ci];
+            c.grad[l] = g.unwrap_or(f32::NAN);
+            c.flags[l] &= !GRAD_DIRTY;
+        }
+        // 5. ...and obstacle memory (Eq. 14) on the smoothed and observed
+        //    cells: this scan's observation of them.
         let thr_m = (self.flatness.threshold_cm / 100.0) as f32;
-        let zero_blind = self.smoothing.blind_area == BlindAreaPolicy::Zero;
         let (ns, no) = (self.smooth_dirty.len(), self.observed.len());
         for k in 0..ns + no {
-            let (m, n) = if k < ns { self.smooth_dirty[k] } else { self.observed[k - ns] };
-            let Some((ci, l)) = self.locate(m, n) else { continue };
-            if self.chunks[ci].flags[l] & UPDATED != 0 {
+            let d = if k < ns { self.smooth_dirty[k] } else { self.observed[k - ns] };
+            let (ci, l) = (d.ci as usize, d.l as usize);
+            let c = &mut self.chunks[ci];
+            if c.flags[l] & UPDATED != 0 {
                 continue; // once per scan
             }
-            let g = if self.inside(m, n, 1) && !zero_blind {
-                let c = &self.chunks[ci];
-                let h = c.smooth[l];
-                if h.is_nan() {
-                    None
-                } else {
-                    let mut g: Option<f32> = None;
-                    for off in [-side - 1, -side, -side + 1, -1, 1, side - 1, side, side + 1] {
-                        let v = c.smooth[(l as i32 + off) as usize];
-                        if !v.is_nan() {
-                            let d = (v - h).abs();
-                            g = Some(g.map_or(d, |x| x.max(d)));
-                        }
-                    }
-                    g
-                }
-            } else {
-                self.gradient_m(m, n)
-            };
-            let c = &mut self.chunks[ci];
             c.flags[l] = (c.flags[l] & !SMOOTH_DIRTY) | UPDATED;
-            if let Some(g) = g {
+            let g = c.grad[l];
+            if !g.is_nan() {
                 let mem = obstacle_update(c.obstacle[l], g > thr_m, &self.flatness);
                 if mem > 0 {
                     stats.obstacle_cells_set += 1;
@@ -647,16 +913,46 @@ impl ElevationGrid {
             }
         }
         for k in 0..ns + no {
-            let (m, n) = if k < ns { self.smooth_dirty[k] } else { self.observed[k - ns] };
-            if let Some((ci, l)) = self.locate(m, n) {
-                self.chunks[ci].flags[l] &= !UPDATED;
-            }
+            let d = if k < ns { self.smooth_dirty[k] } else { self.observed[k - ns] };
+            self.chunks[d.ci as usize].flags[d.l as usize] &= !UPDATED;
         }
         // Medians skipped above were left flagged; clear them.
         for k in 0..self.median_dirty.len() {
-            let (m, n) = self.median_dirty[k];
-            if let Some((ci, l)) = self.locate(m, n) {
-                self.chunks[ci].flags[l] &= !MEDIAN_DIRTY;
+            let d = self.median_dirty[k];
+            self.chunks[d.ci as usize].flags[d.l as usize] &= !MEDIAN_DIRTY;
+        }
+    }
+
+    /// Flags the existing cells of the window of radius `r` around `d` for a
+    /// gradient refresh.
+    #[inline]
+    fn mark_gradient_window(&mut self, d: CellAt, r: i32) {
+        let cells = ((2 * r + 1) * (2 * r + 1)) as usize;
+        // The list's bound (see `new`) is never reached; the checks keep
+        // "no allocation" over completeness if it were.
+        if self.inside(d.m, d.n, r) && self.grad_dirty.len() + cells <= self.grad_dirty.capacity() {
+            let side = self.side;
+            let c = &mut self.chunks[d.ci as usize];
+            for di in -r..r + 1 {
+                for dj in -r..r + 1 {
+                    let t = (d.l as i32 + di * side + dj) as usize;
+                    if c.flags[t] & GRAD_DIRTY == 0 {
+                        c.flags[t] |= GRAD_DIRTY;
+                        self.grad_dirty.push(CellAt { m: d.m + di, n: d.n + dj, ci: d.ci, l: t as u32 });
+                    }
+                }
+            }
+            return;
+        }
+        for di in -r..r + 1 {
+            for dj in -r..r + 1 {
+                let (a, b) = (d.m + di, d.n + dj);
+                let Some((ci, t)) = self.locate(a, b) else { continue };
+                let c = &mut self.chunks[ci];
+                if c.flags[t] & GRAD_DIRTY == 0 && self.grad_dirty.len() < self.grad_dirty.capacity() {
+                    c.flags[t] |= GRAD_DIRTY;
+                    self.grad_dirty.push(CellAt { m: a, n: b, ci: ci as u32, l: t as u32 });
+                }
             }
         }
     }
@@ -681,29 +977,15 @@ impl ElevationGrid {
     pub fn strip_cell(&self, m: i32, n: i32) -> Option<(i8, Option<f32>, Option<f32>)> {
         let (ci, l) = self.locate(m, n)?;
         let c = &self.chunks[ci];
-        let zero_blind = self.smoothing.blind_area == BlindAreaPolicy::Zero;
         let mut h = c.smooth[l];
-        if h.is_nan() && zero_blind {
+        if h.is_nan() && self.zero_blind() {
             h = 0.0;
         }
         if h.is_nan() {
             return Some((c.obstacle[l], None, None));
         }
-        let g = if self.inside(m, n, 1) && !zero_blind {
-            let side = self.side;
-            let mut g: Option<f32> = None;
-            for off in [-side - 1, -side, -side + 1, -1, 1, side - 1, side, side + 1] {
-                let v = c.smooth[(l as i32 + off) as usize];
-                if !v.is_nan() {
-                    let d = (v - h).abs();
-                    g = Some(g.map_or(d, |x| x.max(d)));
-                }
-            }
-            g
-        } else {
-            self.gradient_m(m, n)
-        };
-        Some((c.obstacle[l], Some(h), g))
+        let g = c.grad[l];
+        Some((c.obstacle[l], Some(h), (!g.is_nan()).then_some(g)))
     }
 
     /// The raw (unsmoothed, unquantised) height estimate of cell (m, n).
@@ -879,6 +1161,7 @@ impl ElevationGrid {
     /// Recomputes median, sums and smoothed heights of the whole grid from
     /// the stored cell heights, keeping the obstacle memory as stored.
     pub(crate) fn rebuild_derived(&mut self) {
+        let zero_blind = self.zero_blind();
         for c in &mut self.chunks {
             c.median.fill(f32::NAN);
             c.seeded.copy_from_slice(&c.est);
@@ -886,16 +1169,20 @@ impl ElevationGrid {
             c.den.fill(0.0);
             c.known.fill(0);
             c.smooth.fill(f32::NAN);
+            // All heights unknown: no gradient, or 0 everywhere under `Zero`.
+            c.grad.fill(if zero_blind { 0.0 } else { f32::NAN });
             c.flags.fill(0);
         }
         let mut known = Vec::new();
-        for c in &self.chunks {
+        for (ci, c) in self.chunks.iter().enumerate() {
             for (l, v) in c.est.iter().enumerate() {
                 if !v.is_nan() {
-                    known.push((
-                        (c.cm << self.shift) + l as i32 / self.side,
-                        (c.cn << self.shift) + l as i32 % self.side,
-                    ));
+                    known.push(CellAt {
+                        m: (c.cm << self.shift) + l as i32 / self.side,
+                        n: (c.cn << self.shift) + l as i32 % self.side,
+                        ci: ci as u32,
+                        l: l as u32,
+                    });
                 }
             }
         }
@@ -949,6 +1236,132 @@ mod tests {
         assert_eq!(height_steps(-1e9, 0.02), i16::MIN + 1, "never the unknown code");
         let g = grid();
         assert_eq!(g.cell_of(-0.01, 0.05), Some((-1, 1)));
+    }
+
+    #[test]
+    fn fast_cell_index_equals_the_division() {
+        let mut s = 0xdead_beefu64;
+        let mut next = || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            s
+        };
+        for cell in [0.03, 0.05, 0.1, 0.007, 1.0 / 3.0, 0.25] {
+            let inv = 1.0 / cell;
+            let check = |v: f64| assert_eq!(cell_index_fast(v, cell, inv), cell_index(v, cell), "{v:e} / {cell}");
+            for v in [0.0, -0.0, f64::NAN, f64::INFINITY, -f64::INFINITY, 1e300, -1e300, 5e-324, -5e-324] {
+                check(v);
+            }
+            for _ in 0..200_000 {
+                let r = next();
+                // Near cell borders: k·cell and its neighbouring floats.
+                let k = (r % 2_000_001) as f64 - 1_000_000.0;
+                let b = k * cell;
+                check(b);
+                check(f64::from_bits(b.to_bits() + 1));
+                check(f64::from_bits(b.to_bits().wrapping_sub(1)));
+                // Anywhere, at several scales (up to beyond the 2³⁰-cell limit).
+                let u = (r >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+                let scale = [1.0, 100.0, 1e4, 1e7, 1e9][(r % 5) as usize];
+                check(u * scale);
+            }
+        }
+    }
+
+    #[test]
+    fn tracked_cell_index_equals_the_division() {
+        let mut s = 0x0bad_cafeu64;
+        let mut next = || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let cell = 0.03;
+        let inv = 1.0 / cell;
+        for _ in 0..2_000 {
+            // Rows of cell-sized steps in any direction from anywhere, with
+            // the occasional jump, exact borders and off-map values.
+            let (mut v, step) = ((next() - 0.5) * 2e3, (next() - 0.5) * 2.0 * cell);
+            let mut t = IndexTracker::new();
+            for k in 0..200 {
+                let x = match k % 50 {
+                    17 => (v / cell).round() * cell,
+                    31 => v + 1e3 * (next() - 0.5),
+                    49 if k == 149 => f64::NAN,
+                    _ => v,
+                };
+                assert_eq!(t.index(x, cell, inv), cell_index(x, cell), "{x:e}");
+                v += step;
+            }
+            assert_eq!(t.index(1e12, cell, inv), None);
+        }
+    }
+
+    /// Every cell's stored gradient equals Eq. 13 evaluated directly.
+    fn assert_gradients_current(g: &ElevationGrid) {
+        let (m0, n0, rows, cols) = g.extent_cells().expect("chunks");
+        let mut known = 0;
+        for m in m0 - 1..=m0 + rows as i32 {
+            for n in n0 - 1..=n0 + cols as i32 {
+                let stored = g.strip_cell(m, n).and_then(|(_, _, gr)| gr);
+                let direct = if g.smoothed_m(m, n).is_some() { g.gradient_m(m, n) } else { None };
+                assert_eq!(stored.map(f32::to_bits), direct.map(f32::to_bits), "cell {m},{n}");
+                known += usize::from(direct.is_some());
+            }
+        }
+        assert!(known > 100);
+    }
+
+    #[test]
+    fn stored_gradients_follow_the_smoothed_heights() {
+        for blind_area in [BlindAreaPolicy::Interpolate, BlindAreaPolicy::Zero] {
+            // Small chunks: many windows cross chunk borders.
+            let gc = GridConfig { chunk_cells: 8, ..GridConfig::default() };
+            let sm = SmoothingConfig { blind_area, ..SmoothingConfig::default() };
+            let mut g = ElevationGrid::new(&gc, &sm, &FlatnessConfig::default(), 401);
+            let mut s = 99u64;
+            let mut rnd = || {
+                s ^= s << 13;
+                s ^= s >> 7;
+                s ^= s << 17;
+                (s % 10_000) as f64 / 10_000.0
+            };
+            for k in 0..30 {
+                let pts: Vec<_> = (0..300).map(|_| ((rnd() - 0.5) * 1.5, (rnd() - 0.5) * 1.5, rnd() * 0.1)).collect();
+                scan(&mut g, &pts);
+                if k % 10 == 9 {
+                    assert_gradients_current(&g);
+                }
+            }
+            // A chunk appearing next to known ground (the Zero policy reads
+            // its cells as 0 from then on).
+            g.ensure_chunk(-40, 0);
+            g.ensure_chunk(0, 40);
+            assert_gradients_current(&g);
+            // Rebuilt from a checkpoint.
+            let mut back = ElevationGrid::new(&gc, &sm, &FlatnessConfig::default(), 401);
+            crate::checkpoint::decode_into(&crate::checkpoint::encode(&g), &mut back).unwrap();
+            assert_gradients_current(&back);
+        }
+        // Without Gaussian spill (R = 0) known heights reach a chunk's border
+        // with no chunk beyond; under Zero a chunk appearing there is 0
+        // ground next to them, which changes their gradients.
+        let gc = GridConfig { chunk_cells: 8, ..GridConfig::default() };
+        let sm = SmoothingConfig { radius_cells: 0, blind_area: BlindAreaPolicy::Zero, ..SmoothingConfig::default() };
+        let mut g = ElevationGrid::new(&gc, &sm, &FlatnessConfig::default(), 401);
+        let pts: Vec<_> =
+            (0..64).map(|k| ((f64::from(k / 8) + 0.5) * 0.03, (f64::from(k % 8) + 0.5) * 0.03, 0.1)).collect();
+        scan(&mut g, &pts);
+        assert_eq!(g.chunk_count(), 1);
+        assert_eq!(g.strip_cell(7, 3).and_then(|c| c.2), Some(0.0));
+        for (m, n) in [(8, 0), (0, -1), (-1, -1), (8, 8)] {
+            g.ensure_chunk(m, n);
+            assert_gradients_current(&g);
+        }
+        let g_edge = g.strip_cell(7, 3).and_then(|c| c.2).unwrap();
+        assert!((g_edge - 0.1).abs() < 1e-6, "{g_edge}");
     }
 
     #[test]
@@ -1021,7 +1434,7 @@ mod tests {
 
     #[test]
     fn incremental_sums_match_a_direct_evaluation() {
-        use crate::smoothing::gaussian_direct;
+        use crate::smoothing::{gaussian_direct, median_in_place};
         // Exact (ε = 0) and with the default ε = 1 mm: every smoothed height
         // within 2ε of Eq. 12 evaluated directly on the exact medians.
         for eps in [0.0, 0.001] {

@@ -74,9 +74,23 @@ pub trait Sample: Copy {
 }
 
 /// Wraps an angle in degrees to (−180, 180].
+#[inline]
 pub fn wrap_deg(a: f64) -> f64 {
-    let r = a.rem_euclid(360.0);
+    // For |a| < 360 the remainder a % 360 is a itself (fmod is exact), so
+    // `rem_euclid` reduces to the branch below; this skips the libm fmod
+    // (twice per beam in the pose interpolation) with the identical result.
+    let r = if a.abs() < 360.0 { if a < 0.0 { a + 360.0 } else { a } } else { a.rem_euclid(360.0) };
     if r > 180.0 { r - 360.0 } else { r }
+}
+
+/// `v as f64`, through the signed conversion (one instruction on x86-64,
+/// the same rounding of the same integer) whenever `v` fits it.
+#[inline]
+fn u64_to_f64(v: u64) -> f64 {
+    match i64::try_from(v) {
+        Ok(i) => i as f64,
+        Err(_) => v as f64,
+    }
 }
 
 fn lerp(a: f64, b: f64, f: f64) -> f64 {
@@ -185,6 +199,25 @@ pub struct History<T: Sample> {
     head: usize,
     len: usize,
     max_age_ns: u64,
+    /// Changes with every change of the samples (validates [`Cursor`]s).
+    generation: u64,
+}
+
+/// Where [`History::at_cursor`] found its last instant: the sample pair
+/// around it (copied) and its position, valid while the history does not
+/// change (checked).
+#[derive(Debug, Clone, Copy)]
+pub struct Cursor<T: Sample> {
+    generation: u64,
+    /// Index of the pair's first sample: where the next search starts.
+    lo: usize,
+    pair: Option<(T, T)>,
+}
+
+impl<T: Sample> Default for Cursor<T> {
+    fn default() -> Self {
+        Self { generation: u64::MAX, lo: 0, pair: None }
+    }
 }
 
 impl<T: Sample> History<T> {
@@ -193,7 +226,7 @@ impl<T: Sample> History<T> {
     /// interpolated/held.
     pub fn new(capacity: usize, max_age_ns: u64) -> Self {
         let cap = capacity.max(2).next_power_of_two();
-        Self { buf: Vec::with_capacity(cap), mask: cap - 1, head: 0, len: 0, max_age_ns }
+        Self { buf: Vec::with_capacity(cap), mask: cap - 1, head: 0, len: 0, max_age_ns, generation: 0 }
     }
 
     pub fn len(&self) -> usize {
@@ -209,6 +242,7 @@ impl<T: Sample> History<T> {
     }
 
     pub fn clear(&mut self) {
+        self.generation += 1;
         self.buf.clear();
         self.head = 0;
         self.len = 0;
@@ -234,6 +268,7 @@ impl<T: Sample> History<T> {
         {
             return Err(PushError::OutOfOrder { stamp_ns: s.stamp_ns(), newest_ns: n.stamp_ns() });
         }
+        self.generation += 1;
         let cap = self.mask + 1;
         if self.buf.len() < cap {
             self.buf.push(*s);
@@ -249,8 +284,48 @@ impl<T: Sample> History<T> {
         Ok(())
     }
 
+    /// Index of the last sample with a stamp ≤ `t_ns` (0 when none).
+    fn index_at_or_before(&self, t_ns: u64) -> usize {
+        let (mut lo, mut hi) = (0usize, self.len);
+        while lo < hi {
+            let mid = (lo + hi) / 2;
+            if self.get(mid).stamp_ns() <= t_ns {
+                lo = mid + 1;
+            } else {
+                hi = mid;
+            }
+        }
+        lo.saturating_sub(1)
+    }
+
+    /// A cursor whose search starts at the samples around `t_ns`.
+    pub fn cursor_near(&self, t_ns: u64) -> Cursor<T> {
+        Cursor { generation: self.generation, lo: self.index_at_or_before(t_ns), pair: None }
+    }
+
     /// The state at `t_ns` by the rules of the module documentation.
     pub fn at(&self, t_ns: u64) -> Result<T::At, StateMiss> {
+        self.at_cursor(t_ns, &mut Cursor::default())
+    }
+
+    /// [`Self::at`] for instants that mostly increase (the beams of one
+    /// mirror revolution): an instant between the pair `cursor` holds is
+    /// interpolated at once, otherwise the pair is looked for from the
+    /// cursor's position on, and the cursor updated. Same result for any
+    /// cursor: the pair around an instant is unique, a cursor past it
+    /// restarts the search from the oldest sample, and one from before the
+    /// history last changed is not used.
+    pub fn at_cursor(&self, t_ns: u64, cursor: &mut Cursor<T>) -> Result<T::At, StateMiss> {
+        let current = cursor.generation == self.generation;
+        // Inside the pair: oldest ≤ stamp(a) ≤ t < stamp(b) ≤ newest, so
+        // the checks below would pass and the search would find this pair.
+        if current
+            && let Some((a, b)) = &cursor.pair
+            && a.stamp_ns() <= t_ns
+            && t_ns < b.stamp_ns()
+        {
+            return self.between(t_ns, a, b);
+        }
         if self.len == 0 {
             return Err(StateMiss::Empty);
         }
@@ -264,17 +339,23 @@ impl<T: Sample> History<T> {
         if t_ns < self.get(0).stamp_ns() {
             return Err(StateMiss::TooOld);
         }
-        // Binary search for the last sample with stamp ≤ t (exists: oldest ≤ t).
-        let (mut lo, mut hi) = (0usize, self.len - 1); // stamp(lo) ≤ t < stamp(hi)
-        while hi - lo > 1 {
-            let mid = (lo + hi) / 2;
-            if self.get(mid).stamp_ns() <= t_ns {
-                lo = mid;
-            } else {
-                hi = mid;
-            }
+        // The last sample with stamp ≤ t (exists: oldest ≤ t < newest), so
+        // stamp(lo) ≤ t < stamp(lo + 1).
+        let mut lo = if current { cursor.lo } else { 0 };
+        if lo >= self.len - 1 || self.get(lo).stamp_ns() > t_ns {
+            lo = self.index_at_or_before(t_ns);
         }
-        let (a, b) = (self.get(lo), self.get(hi));
+        while self.get(lo + 1).stamp_ns() <= t_ns {
+            lo += 1;
+        }
+        let (a, b) = (*self.get(lo), *self.get(lo + 1));
+        *cursor = Cursor { generation: self.generation, lo, pair: Some((a, b)) };
+        self.between(t_ns, &a, &b)
+    }
+
+    /// The state at `t_ns` between consecutive samples `a` and `b`.
+    #[inline]
+    fn between(&self, t_ns: u64, a: &T, b: &T) -> Result<T::At, StateMiss> {
         if t_ns == a.stamp_ns() {
             return Ok(a.at());
         }
@@ -282,7 +363,7 @@ impl<T: Sample> History<T> {
         if span > self.max_age_ns {
             return Err(StateMiss::Gap);
         }
-        let f = (t_ns - a.stamp_ns()) as f64 / span as f64;
+        let f = u64_to_f64(t_ns - a.stamp_ns()) / u64_to_f64(span);
         Ok(T::lerp(a, b, f))
     }
 }
@@ -357,6 +438,13 @@ mod tests {
     }
 
     #[test]
+    fn u64_conversion_is_exact() {
+        for v in [0u64, 1, 5_000_000, (1 << 53) + 1, (1 << 63) - 1, 1 << 63, (1 << 63) + 1025, u64::MAX] {
+            assert_eq!(u64_to_f64(v).to_bits(), (v as f64).to_bits(), "{v}");
+        }
+    }
+
+    #[test]
     fn bad_samples_are_refused() {
         let mut h = History::<PoseStamped>::new(4, 50_000_000);
         assert_eq!(h.push(&pose(0, f64::NAN, 0.0)), Err(PushError::NonFinite));
@@ -371,6 +459,82 @@ mod tests {
         lost.fault_bits = turntable_faults::DEVICE_LOST;
         assert_eq!(t.push(&lost), Err(PushError::Invalid));
         assert_eq!(t.push(&table(0, f64::INFINITY, 0.0, 0.0)), Err(PushError::NonFinite));
+    }
+
+    #[test]
+    fn fast_wrap_equals_rem_euclid() {
+        let reference = |a: f64| {
+            let r = a.rem_euclid(360.0);
+            if r > 180.0 { r - 360.0 } else { r }
+        };
+        let mut vals = vec![0.0, -0.0, 180.0, -180.0, 359.999, -359.999, 360.0, -360.0, 540.0, -1e-10, 1e-300];
+        vals.extend([f64::NAN, f64::INFINITY, f64::MIN_POSITIVE, -f64::MIN_POSITIVE, 179.999_999_999_999_97]);
+        let mut s = 0x1234_5678u64;
+        for _ in 0..100_000 {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            let u = (s >> 11) as f64 / (1u64 << 53) as f64;
+            vals.push((u - 0.5) * 1500.0);
+            vals.push((u - 0.5) * 1e-6);
+        }
+        for a in vals {
+            assert_eq!(wrap_deg(a).to_bits(), reference(a).to_bits(), "{a:e}");
+        }
+    }
+
+    #[test]
+    fn cursor_lookups_equal_a_linear_search() {
+        const AGE_NS: u64 = 50_000_000;
+        let mut h = History::<TurntableState>::new(16, AGE_NS);
+        let pitch = |i: u64| -45.0 + i as f64 * 0.01;
+        for i in 0..40u64 {
+            // 5 ms apart, with one 60 ms gap (no interpolation across it).
+            let t = i * 5 + if i >= 30 { 60 } else { 0 };
+            h.push(&table(t, i as f64 * 0.3, pitch(i), 2.0)).unwrap();
+        }
+        // The ring of 16 keeps samples 24..39: 120..145 ms and 210..255 ms.
+        let kept: Vec<TurntableState> = (0..h.len()).map(|i| *h.get(i)).collect();
+        let reference = |t: u64| -> Result<TableAt, StateMiss> {
+            let newest = kept[kept.len() - 1];
+            if t >= newest.stamp_ns {
+                return if t == newest.stamp_ns { Ok(newest.at()) } else { Err(StateMiss::NotYet) };
+            }
+            let lo = kept.iter().rposition(|s| s.stamp_ns <= t).ok_or(StateMiss::TooOld)?;
+            let (a, b) = (kept[lo], kept[lo + 1]);
+            if t == a.stamp_ns {
+                return Ok(a.at());
+            }
+            if b.stamp_ns - a.stamp_ns > AGE_NS {
+                return Err(StateMiss::Gap);
+            }
+            Ok(TurntableState::lerp(&a, &b, (t - a.stamp_ns) as f64 / (b.stamp_ns - a.stamp_ns) as f64))
+        };
+        for start_ms in [0u64, 122, 137, 145, 150, 230, 1000] {
+            let mut c = h.cursor_near(start_ms * 1_000_000);
+            for t in (0..=300_000_000u64).step_by(333_333) {
+                assert_eq!(h.at_cursor(t, &mut c), reference(t), "cursor from {start_ms} ms, t = {t} ns");
+                assert_eq!(h.at(t), reference(t));
+            }
+            // Decreasing instants too.
+            for t in (0..=300_000_000u64).rev().step_by(777_777) {
+                assert_eq!(h.at_cursor(t, &mut c), reference(t), "backwards, cursor from {start_ms} ms, t = {t} ns");
+            }
+        }
+        assert_eq!(h.index_at_or_before(0), 0);
+        assert_eq!(h.index_at_or_before(121_000_000), 0);
+        assert_eq!(h.index_at_or_before(126_000_000), 1);
+        assert_eq!(h.index_at_or_before(u64::MAX), 15);
+        assert_eq!(h.at(212_500_000).unwrap().pitch_deg, lerp(pitch(30), pitch(31), 0.5));
+        assert_eq!(h.at(170_000_000), Err(StateMiss::Gap));
+        // A cursor from before the history changed is not trusted: the same
+        // stamps with other angles after a clear.
+        let mut c = h.cursor_near(0);
+        assert_eq!(h.at_cursor(212_500_000, &mut c).unwrap().pitch_deg, lerp(pitch(30), pitch(31), 0.5));
+        h.clear();
+        h.push(&table(210, 0.0, 1.0, 2.0)).unwrap();
+        h.push(&table(215, 0.0, 2.0, 2.0)).unwrap();
+        assert_eq!(h.at_cursor(212_500_000, &mut c).unwrap().pitch_deg, 1.5);
     }
 
     #[test]

@@ -30,7 +30,7 @@ use crate::error_budget::{ErrorInputs, height_error_cm_sc};
 use crate::flatness::{PlanarPose, StripSummary, fill_tile, fill_verdict, judge_strip};
 use crate::frames::{RigidTransform, robot_to_world_sc, scanner_to_robot_sc};
 use crate::grid::{ElevationGrid, GridScanStats, NearFilter};
-use crate::history::{History, PoseAt, PushError, StateMiss, TableAt};
+use crate::history::{Cursor, History, PoseAt, PushError, StateMiss, TableAt};
 
 /// Per-beam decision codes of `beams_decision.npy` (interfaces.md).
 #[repr(u8)]
@@ -201,6 +201,19 @@ pub struct Mapper {
     lambda_key: (i16, u16, u16),
     sin_lambda: [f64; MAX_BEAMS],
     cos_lambda: [f64; MAX_BEAMS],
+    /// Beam phases of the interlace model for layout `phase_key` (value
+    /// count, interlace, field of view), and the last beam's phase: each
+    /// beam's time is then one multiply-divide ([`ScanPacket::stamp_at_phase_ns`]).
+    phase_key: (u16, u8, u16),
+    beam_phase: [f64; MAX_BEAMS],
+    last_phase: f64,
+    /// History cursors per mirror revolution of the current scan (beam
+    /// `j` is measured in revolution `j mod interlace`; within one the beam
+    /// times increase): [`History::at_cursor`].
+    table_cursor: [Cursor<TurntableState>; CURSORS],
+    pose_cursor: [Cursor<PoseStamped>; CURSORS],
+    /// Table and pose at each ranged beam's time of the scan being processed.
+    beam_states: Box<[BeamState]>,
     frame: FrameCache,
     grid: ElevationGrid,
     report: ScanReport,
@@ -211,6 +224,13 @@ pub struct Mapper {
     last_scan_receive_ns: u64,
     errors: ErrorInputs,
 }
+
+/// The table and pose at one beam's time.
+type BeamState = (Result<TableAt, StateMiss>, Result<PoseAt, StateMiss>);
+
+/// History cursors kept per scan: one per revolution of the LMS291's
+/// interlaced scans (1, 2 or 4); other counts share them (still exact).
+const CURSORS: usize = 4;
 
 /// Samples kept per history: ≥ 2.5 s of turntable states at 200 Hz.
 pub const HISTORY_CAPACITY: usize = 512;
@@ -232,6 +252,12 @@ impl Mapper {
             lambda_key: (0, 0, 0),
             sin_lambda: [0.0; MAX_BEAMS],
             cos_lambda: [0.0; MAX_BEAMS],
+            phase_key: (0, 0, 0),
+            beam_phase: [0.0; MAX_BEAMS],
+            last_phase: 0.0,
+            table_cursor: [Cursor::default(); CURSORS],
+            pose_cursor: [Cursor::default(); CURSORS],
+            beam_states: vec![(Err(StateMiss::Empty), Err(StateMiss::Empty)); MAX_BEAMS].into_boxed_slice(),
             frame: FrameCache {
                 table_key: [f64::NAN; 2],
                 pose_key: [f64::NAN; 3],
@@ -359,6 +385,15 @@ impl Mapper {
         self.lambda_key = key;
     }
 
+    fn update_phase_table(&mut self, p: &ScanPacket) {
+        // `value_count` 0 never gets here (refused), so the initial key never matches.
+        let key = (p.value_count, p.interlace, p.field_of_view_deg);
+        if key != self.phase_key {
+            self.last_phase = p.beam_phase_table(&mut self.beam_phase);
+            self.phase_key = key;
+        }
+    }
+
     /// The transform scanner → world for a beam's state (Eq. 2, 6, 7), with
     /// the rotations reused while the angles repeat. `None`: no attitude.
     fn beam_transform(&mut self, t: &TableAt, p: &PoseAt) -> Option<(Matrix3<f64>, Vector3<f64>)> {
@@ -395,7 +430,26 @@ impl Mapper {
     fn process_held(&mut self, cur: usize, prev: Option<usize>, next: Option<usize>) {
         let packet = self.held[cur].packet;
         self.update_lambda_table(&packet);
+        self.update_phase_table(&packet);
+        // Every beam is measured after the first beam stamp.
+        self.table_cursor = [self.table.cursor_near(packet.first_beam_stamp_ns); CURSORS];
+        self.pose_cursor = [self.poses.cursor_near(packet.first_beam_stamp_ns); CURSORS];
+        let interlace = usize::from(packet.interlace.max(1));
         let n = self.held[cur].count();
+        // The states at every ranged beam's time first: the beams' lookups do
+        // not depend on each other, so their divisions overlap.
+        for j in 0..n {
+            if self.held[cur].cm[j].is_nan() {
+                continue;
+            }
+            // = packet.beam_stamp_ns(j), with the phases kept per layout.
+            let t = packet.stamp_at_phase_ns(self.beam_phase[j], self.last_phase);
+            let revolution = (j % interlace) % CURSORS;
+            self.beam_states[j] = (
+                self.table.at_cursor(t, &mut self.table_cursor[revolution]),
+                self.poses.at_cursor(t, &mut self.pose_cursor[revolution]),
+            );
+        }
         let r = &mut self.report;
         r.seq = packet.seq;
         r.first_beam_stamp_ns = packet.first_beam_stamp_ns;
@@ -470,8 +524,7 @@ impl Mapper {
         if rho_cm.is_nan() {
             return BeamDecision::NoEcho;
         }
-        let t = packet.beam_stamp_ns(j);
-        let (table, pose) = match (self.table.at(t), self.poses.at(t)) {
+        let (table, pose) = match self.beam_states[j] {
             (Ok(a), Ok(b)) => (a, b),
             (a, b) => {
                 let miss: StateMiss = a.err().or(b.err()).expect("one missed");
@@ -507,16 +560,14 @@ impl Mapper {
         let (sl, cl) = (self.sin_lambda[j], self.cos_lambda[j]);
         // Eq. 1 then Eq. 2 and 6: u_w = T_w · T_r · (ρ cos λ, ρ sin λ, 0).
         let p = rot * Vector3::new(rho_m * cl, rho_m * sl, 0.0) + trans;
-        if !self.grid.add_point(p.x, p.y, p.z, stats) {
+        let Some((m, n)) = self.grid.add_point_cell(p.x, p.y, p.z, stats) else {
             self.report.counts.outside_band += 1;
             return BeamDecision::Unused;
-        }
-        if let Some((m, n)) = self.grid.cell_of(p.x, p.y) {
-            *bbox = Some(match *bbox {
-                None => (m, n, m, n),
-                Some((a0, b0, a1, b1)) => (a0.min(m), b0.min(n), a1.max(m), b1.max(n)),
-            });
-        }
+        };
+        *bbox = Some(match *bbox {
+            None => (m, n, m, n),
+            Some((a0, b0, a1, b1)) => (a0.min(m), b0.min(n), a1.max(m), b1.max(n)),
+        });
         let r = &mut self.report;
         r.points_world_m[j] = [p.x as f32, p.y as f32, p.z as f32];
         r.height_error_cm[j] = height_error_cm_sc(

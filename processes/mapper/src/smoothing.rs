@@ -71,6 +71,66 @@ pub fn median_in_place(v: &mut [f32]) -> Option<f32> {
     Some(if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) })
 }
 
+/// Windows up to this many values take [`median_of`]'s branch-free path
+/// (median radius ≤ 1, the default 3 × 3).
+const NETWORK_MEDIAN_MAX: usize = 9;
+
+/// (min, max) of two non-NaN values as plain compare-selects (`minss` /
+/// `maxss`), no NaN handling.
+#[inline(always)]
+fn sort2(a: f32, b: f32) -> (f32, f32) {
+    (if a < b { a } else { b }, if a < b { b } else { a })
+}
+
+#[inline(always)]
+fn sort3(a: f32, b: f32, c: f32) -> (f32, f32, f32) {
+    let (a, b) = sort2(a, b);
+    let (b, c) = sort2(b, c);
+    let (a, b) = sort2(a, b);
+    (a, b, c)
+}
+
+/// [`median_in_place`] without its data-dependent branches for windows of
+/// up to 9 values: bit for bit the same value. Non-NaN floats that compare
+/// equal have equal bits except −0 and +0, whose order a sorting network
+/// may swap where the stable insertion sort would not, so a window holding
+/// a zero is sorted instead; otherwise any exact selection gives the same
+/// bits. A full 3 × 3 window: with its rows sorted and then its columns,
+/// the median is the median of the anti-diagonal, i.e. of the largest row
+/// minimum, the median of the row medians and the smallest row maximum.
+/// Fewer values: padded with +∞ and sorted by an odd-even transposition
+/// network (9 rounds sort 9 values). Both are comparator networks, checked
+/// on all 2⁹ inputs of 0s and 1s, which suffices (the 0-1 principle).
+/// Larger windows are sorted. `v` may be reordered.
+pub fn median_of(v: &mut [f32]) -> Option<f32> {
+    let n = v.len();
+    if n == 0 {
+        return None;
+    }
+    if n > NETWORK_MEDIAN_MAX || v.contains(&0.0) {
+        return median_in_place(v);
+    }
+    if n == 9 {
+        let r0 = sort3(v[0], v[1], v[2]);
+        let r1 = sort3(v[3], v[4], v[5]);
+        let r2 = sort3(v[6], v[7], v[8]);
+        let lo = sort3(r0.0, r1.0, r2.0).2;
+        let mid = sort3(r0.1, r1.1, r2.1).1;
+        let hi = sort3(r0.2, r1.2, r2.2).0;
+        return Some(sort3(lo, mid, hi).1);
+    }
+    let mut w = [f32::INFINITY; NETWORK_MEDIAN_MAX];
+    w[..n].copy_from_slice(v);
+    for round in 0..NETWORK_MEDIAN_MAX {
+        let mut i = round % 2;
+        while i + 1 < NETWORK_MEDIAN_MAX {
+            (w[i], w[i + 1]) = sort2(w[i], w[i + 1]);
+            i += 2;
+        }
+    }
+    Some(if n % 2 == 1 { w[n / 2] } else { 0.5 * (w[n / 2 - 1] + w[n / 2]) })
+}
+
 /// Eq. 12 evaluated directly (no incremental sums) on a dense window of
 /// medians (`NaN` = unknown) centred at (`ci`, `cj`): the reference the grid's
 /// incremental sums are tested against. Returns (N/D, K).
@@ -122,6 +182,34 @@ mod tests {
         assert_eq!(median_in_place(&mut []), None);
         let mut w = [0.0, 0.01, -0.01, 0.0, 0.5, 0.0, 0.01, 0.0, -0.01];
         assert_eq!(median_in_place(&mut w), Some(0.0), "a single spike does not survive the median");
+    }
+
+    #[test]
+    fn rank_median_equals_the_sorted_median_bit_for_bit() {
+        let mut s = 0x9e37_79b9u64;
+        let mut next = || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            s
+        };
+        // Few distinct values (ties), signed zeros, and spread values.
+        let pool = [0.0f32, -0.0, 0.01, -0.01, 0.02, 1e-7, -1e-7, 0.5];
+        for round in 0..200_000 {
+            // Every other window a full 3 × 3 one, the default's usual case.
+            let n = if round % 4 < 2 { 9 } else { 1 + (next() % 20) as usize };
+            let mut v = [0f32; 20];
+            for x in &mut v[..n] {
+                let r = next();
+                *x = if round % 2 == 0 { pool[(r % 8) as usize] } else { (r % 20_001) as f32 / 1e4 - 1.0 };
+            }
+            let mut a = v;
+            let mut b = v;
+            let want = median_in_place(&mut a[..n]).unwrap();
+            let got = median_of(&mut b[..n]).unwrap();
+            assert_eq!(got.to_bits(), want.to_bits(), "{:?}", &v[..n]);
+        }
+        assert_eq!(median_of(&mut []), None);
     }
 
     #[test]

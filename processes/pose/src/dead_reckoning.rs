@@ -437,7 +437,10 @@ impl DeadReckoner {
     /// readings `saved` (module docs, "Across a restart").
     fn continuity(&self, saved: &Anchor, s: &BaseSample, stamp_ns: u64) -> Result<(), Discontinuity> {
         if s.device_time_us <= saved.device_time_us {
-            return Err(Discontinuity::DeviceClockWentBack { saved_us: saved.device_time_us, now_us: s.device_time_us });
+            return Err(Discontinuity::DeviceClockWentBack {
+                saved_us: saved.device_time_us,
+                now_us: s.device_time_us,
+            });
         }
         let Some(host_ns) = stamp_ns.checked_sub(self.stamp_ns) else {
             return Err(Discontinuity::HostClockWentBack);
@@ -446,7 +449,10 @@ impl DeadReckoner {
         let host_us = host_ns / 1000;
         let slack_us = self.settings.resume_clock_slack_us + host_us / 100;
         if device_us.abs_diff(host_us) > slack_us {
-            return Err(Discontinuity::ClockMismatch { device_s: device_us as f64 * 1e-6, host_s: host_us as f64 * 1e-6 });
+            return Err(Discontinuity::ClockMismatch {
+                device_s: device_us as f64 * 1e-6,
+                host_s: host_us as f64 * 1e-6,
+            });
         }
         let dt_s = device_us as f64 * 1e-6;
         let delta_m = s.distance_m - saved.distance_m;
@@ -807,7 +813,10 @@ mod tests {
         assert_eq!((p.x_m, p.y_m, p.heading_deg), (snap.x_m, snap.y_m, 30.0));
         assert!(matches!(
             r.resume_outcome(),
-            Some(ResumeOutcome::Reanchored { why: Discontinuity::DeviceClockWentBack { saved_us: 3_001_000, now_us: 200_000 }, .. })
+            Some(ResumeOutcome::Reanchored {
+                why: Discontinuity::DeviceClockWentBack { saved_us: 3_001_000, now_us: 200_000 },
+                ..
+            })
         ));
         assert_eq!(r.counters().device_restarts, 1);
         // 1 m more on the new counters: along the saved heading of 30°.
@@ -826,19 +835,28 @@ mod tests {
         let mut s = sample(77, 0.0, 0.0, 0.0);
         s.device_time_us = 103_000_000;
         let p = r.update(&s, stamp(500)).unwrap();
-        assert!(matches!(r.resume_outcome(), Some(ResumeOutcome::Reanchored { why: Discontinuity::ClockMismatch { .. }, .. })));
+        assert!(matches!(
+            r.resume_outcome(),
+            Some(ResumeOutcome::Reanchored { why: Discontinuity::ClockMismatch { .. }, .. })
+        ));
         assert_eq!((p.x_m, p.y_m), (snap.x_m, snap.y_m));
 
         // Clock fits, but 10 m in 2 s is not this robot's odometry.
         let (mut r, _) = resumed_at_3_s();
         let p = r.update(&sample(500, 10.0, 30.0, 0.0), stamp(500)).unwrap();
-        assert!(matches!(r.resume_outcome(), Some(ResumeOutcome::Reanchored { why: Discontinuity::DistanceJump { .. }, .. })));
+        assert!(matches!(
+            r.resume_outcome(),
+            Some(ResumeOutcome::Reanchored { why: Discontinuity::DistanceJump { .. }, .. })
+        ));
         assert_eq!((p.x_m, p.y_m), (snap.x_m, snap.y_m));
 
         // The host clock is behind the saved stamp: the host rebooted.
         let (mut r, _) = resumed_at_3_s();
         r.update(&sample(500, 1.25, 30.0, 0.0), 1_000).unwrap();
-        assert!(matches!(r.resume_outcome(), Some(ResumeOutcome::Reanchored { why: Discontinuity::HostClockWentBack, .. })));
+        assert!(matches!(
+            r.resume_outcome(),
+            Some(ResumeOutcome::Reanchored { why: Discontinuity::HostClockWentBack, .. })
+        ));
 
         // Within the slack (stale bytes, stamp error): the same base.
         let (mut r, _) = resumed_at_3_s();

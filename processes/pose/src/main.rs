@@ -165,14 +165,15 @@ fn initial_reckoner(settings: DeadReckoningSettings, args: &Args, state_path: &P
     }
     match state_file::load(state_path) {
         Ok(Some(snap)) => {
-            let down_ms = monotonic_ns().checked_sub(snap.stamp_ns).map(|ns| ns / 1_000_000);
+            // Negative: the host restarted since (CLOCK_MONOTONIC began again).
+            let saved_ms_ago = (i128::from(monotonic_ns()) - i128::from(snap.stamp_ns)) / 1_000_000;
             tracing::warn!(
                 state = %state_path.display(),
                 x_m = snap.x_m,
                 y_m = snap.y_m,
                 heading_deg = snap.heading_deg,
                 device_time_us = snap.anchor.device_time_us,
-                saved_ms_ago = ?down_ms,
+                saved_ms_ago = saved_ms_ago as i64,
                 "resuming dead reckoning from the state file (--start ignored; the first base sample decides how)"
             );
             (DeadReckoner::resume(settings, &snap), true)

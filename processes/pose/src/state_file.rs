@@ -280,7 +280,8 @@ impl StateWriter {
         encode_into(snap, &mut self.text);
         std::fs::write(&self.tmp, self.text.as_bytes())
             .map_err(|source| StateFileError::Write { path: self.tmp.clone(), source })?;
-        std::fs::rename(&self.tmp, &self.path).map_err(|source| StateFileError::Write { path: self.path.clone(), source })
+        std::fs::rename(&self.tmp, &self.path)
+            .map_err(|source| StateFileError::Write { path: self.path.clone(), source })
     }
 }
 
@@ -366,7 +367,9 @@ mod tests {
         assert_eq!(line, 9);
         assert!(reason.contains("z_m = NaN is not finite"), "{reason}");
         let neg = edited(|b| b.replace("device_time_us = 987654321", "device_time_us = -5"));
-        assert!(matches!(problem(neg.as_bytes()), StateProblem::Line { reason, .. } if reason.contains("device_time_us")));
+        assert!(
+            matches!(problem(neg.as_bytes()), StateProblem::Line { reason, .. } if reason.contains("device_time_us"))
+        );
         let missing = edited(|b| b.replace("path_m = 12.75\n", ""));
         assert_eq!(problem(missing.as_bytes()), StateProblem::Missing("path_m"));
         let twice = edited(|b| format!("{b}x_m = 1\n"));

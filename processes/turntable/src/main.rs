@@ -99,7 +99,10 @@ fn main() -> anyhow::Result<()> {
             states.publish(&state)?;
         } else if !waiting_logged && state.fault_bits != 0 {
             waiting_logged = true;
-            tracing::warn!(fault_bits = state.fault_bits, "no answer from the motion controller yet: no state published until it answers");
+            tracing::warn!(
+                fault_bits = state.fault_bits,
+                "no answer from the motion controller yet: no state published until it answers"
+            );
         }
         let c = ctl.counters();
         let d = ctl.device().decode_stats();

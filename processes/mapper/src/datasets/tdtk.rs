@@ -9,16 +9,24 @@
 //! looks right, λ = −90°), and the tilt t is the table pitch γ_p (positive
 //! up) of a scanner whose centre sits on the tilt axis (d₁ = d₂ = 0). The
 //! slices are the DAF's scan index i, the beams its j.
+//!
+//! Scan poses ([`TdtkPose`]): `scanNNN.frames` holds one column-major 4 × 4
+//! matrix (cm, 3DTK frame) plus a type code per line, the last line being
+//! the registered pose; `scanNNN.pose` holds the odometry estimate as a
+//! translation line (cm) and a rotation line (degrees) that 3DTK turns into
+//! M = Rx(rx)·Ry(ry)·Rz(rz) (its `EulerToMatrix4`). A world point is
+//! M·p + t in 3DTK's frame; [`TdtkPose::to_tilt3d`] gives the same map in
+//! ours.
 
 use std::path::Path;
 
 use bytemuck::Zeroable;
 use tilt3d_shared_types::{
-    LMS_REVOLUTION_NS, MAX_BEAMS, NO_ECHO_INVALID, PoseStamped, RangeUnit, ScanPacket, TurntableState, pose_flags,
-    turntable_flags,
+    MAX_BEAMS, NO_ECHO_INVALID, PoseStamped, ScanPacket, TurntableState, pose_flags, turntable_flags,
 };
 
-use super::DatasetError;
+use super::{DatasetError, LmsLayout, cm_scan_packet};
+use crate::frames::RigidTransform;
 
 /// Beams per slice.
 pub const TDTK_BEAMS: usize = 360;
@@ -97,8 +105,150 @@ pub fn parse(text: &str, origin: &str) -> Result<TdtkScan, DatasetError> {
 
 /// Reads and parses a `scanNNN_ranges_cm.txt` file.
 pub fn load(path: &Path) -> Result<TdtkScan, DatasetError> {
-    let text = std::fs::read_to_string(path).map_err(|e| DatasetError::Io { path: path.to_path_buf(), source: e })?;
-    parse(&text, &path.display().to_string())
+    parse(&read_text(path)?, &path.display().to_string())
+}
+
+/// A scan's pose in 3DTK's world: p_world = R·p + t, 3DTK frame (x right,
+/// y up, z forward), translation in cm.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TdtkPose {
+    /// Row-major rotation.
+    pub rotation: [[f64; 3]; 3],
+    pub translation_cm: [f64; 3],
+}
+
+/// How far a parsed rotation may be from orthonormal (3DTK writes 6 digits).
+const ROTATION_TOLERANCE: f64 = 1e-3;
+
+impl TdtkPose {
+    pub const IDENTITY: Self =
+        Self { rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], translation_cm: [0.0; 3] };
+
+    /// The 3DTK pose of a `.pose` file's translation (cm) and rotation
+    /// (degrees): M = Rx(rx)·Ry(ry)·Rz(rz), as 3DTK's `EulerToMatrix4`.
+    pub fn from_euler_deg(translation_cm: [f64; 3], rotation_deg: [f64; 3]) -> Self {
+        let [(sx, cx), (sy, cy), (sz, cz)] = rotation_deg.map(|a| a.to_radians().sin_cos());
+        Self {
+            rotation: [
+                [cy * cz, -cy * sz, sy],
+                [sx * sy * cz + cx * sz, -sx * sy * sz + cx * cz, -sx * cy],
+                [-cx * sy * cz + sx * sz, cx * sy * sz + sx * cz, cx * cy],
+            ],
+            translation_cm,
+        }
+    }
+
+    /// The pose of a column-major 4 × 4 (as `.frames` stores it). `None`
+    /// when it is not rigid: a bottom row other than (0, 0, 0, 1), a
+    /// rotation part that is not orthonormal with determinant +1, or a
+    /// non-finite entry.
+    pub fn from_column_major(m: &[f64; 16]) -> Option<Self> {
+        if m.iter().any(|v| !v.is_finite()) {
+            return None;
+        }
+        let bottom = [m[3], m[7], m[11], m[15] - 1.0];
+        if bottom.iter().any(|v| v.abs() > 1e-9) {
+            return None;
+        }
+        let r = [[m[0], m[4], m[8]], [m[1], m[5], m[9]], [m[2], m[6], m[10]]];
+        let rm = nalgebra::Matrix3::from_fn(|i, j| r[i][j]);
+        let err = (rm.transpose() * rm - nalgebra::Matrix3::identity()).abs().max();
+        if err > ROTATION_TOLERANCE || rm.determinant() <= 0.0 {
+            return None;
+        }
+        Some(Self { rotation: r, translation_cm: [m[12], m[13], m[14]] })
+    }
+
+    /// 3DTK world point of a 3DTK scan point (both cm).
+    pub fn apply_cm(&self, p: [f64; 3]) -> [f64; 3] {
+        let r = &self.rotation;
+        let t = &self.translation_cm;
+        [0, 1, 2].map(|i| r[i][0] * p[0] + r[i][1] * p[1] + r[i][2] * p[2] + t[i])
+    }
+
+    /// The same map in tilt3d's frames, metres: with C the axis change of
+    /// [`to_tilt3d_frame`], R′ = C·R·Cᵀ and t′ = C·t (C has determinant −1,
+    /// so R′ is again a proper rotation).
+    pub fn to_tilt3d(&self) -> RigidTransform {
+        let c = nalgebra::Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, 1.0, 0.0);
+        let r = nalgebra::Matrix3::from_fn(|i, j| self.rotation[i][j]);
+        let t = to_tilt3d_frame(self.translation_cm.map(|v| v / 100.0));
+        RigidTransform { rotation: c * r * c.transpose(), translation: nalgebra::Vector3::from(t) }
+    }
+}
+
+fn parse_numbers(line: &str, err: &impl Fn(String) -> DatasetError) -> Result<Vec<f64>, DatasetError> {
+    line.split_ascii_whitespace()
+        .map(|tok| match tok.parse::<f64>() {
+            Ok(v) if v.is_finite() => Ok(v),
+            Ok(_) => Err(err(format!("not finite: {tok:?}"))),
+            Err(_) => Err(err(format!("not a number: {tok:?}"))),
+        })
+        .collect()
+}
+
+/// Parses a `.frames` file: every line must be 16 matrix entries plus a
+/// type code; the last line's matrix is the registered pose.
+pub fn parse_frames(text: &str, origin: &str) -> Result<TdtkPose, DatasetError> {
+    let mut last = None;
+    for (k, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let err = |message: String| DatasetError::Parse { origin: origin.to_string(), line: k + 1, message };
+        let vals = parse_numbers(line, &err)?;
+        if vals.len() != 17 {
+            return Err(err(format!("{} values, expected a 4 × 4 matrix (16) and a type code", vals.len())));
+        }
+        let m: [f64; 16] = vals[..16].try_into().expect("16 values");
+        let pose = TdtkPose::from_column_major(&m)
+            .ok_or_else(|| err("not a rigid transform (bottom row 0 0 0 1, orthonormal rotation)".into()))?;
+        last = Some(pose);
+    }
+    last.ok_or_else(|| DatasetError::Parse { origin: origin.to_string(), line: 0, message: "no frames".into() })
+}
+
+/// Parses a `.pose` file: translation x y z (cm), then rotation rx ry rz (degrees).
+pub fn parse_pose(text: &str, origin: &str) -> Result<TdtkPose, DatasetError> {
+    let mut rows: Vec<[f64; 3]> = Vec::with_capacity(2);
+    let mut last_line = 0;
+    for (k, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let err = |message: String| DatasetError::Parse { origin: origin.to_string(), line: k + 1, message };
+        if rows.len() == 2 {
+            return Err(err("unexpected third line (expected translation and rotation only)".into()));
+        }
+        let vals = parse_numbers(line, &err)?;
+        let what = if rows.is_empty() { "translation x y z (cm)" } else { "rotation rx ry rz (degrees)" };
+        rows.push(vals.try_into().map_err(|v: Vec<f64>| err(format!("{} values, expected the {what}", v.len())))?);
+        last_line = k + 1;
+    }
+    if rows.len() != 2 {
+        return Err(DatasetError::Parse {
+            origin: origin.to_string(),
+            line: last_line,
+            message: format!("{} of 2 lines (translation, rotation): truncated", rows.len()),
+        });
+    }
+    Ok(TdtkPose::from_euler_deg(rows[0], rows[1]))
+}
+
+fn read_text(path: &Path) -> Result<String, DatasetError> {
+    std::fs::read_to_string(path).map_err(|e| DatasetError::Io { path: path.to_path_buf(), source: e })
+}
+
+/// Reads and parses a `scanNNN.frames` file.
+pub fn load_frames(path: &Path) -> Result<TdtkPose, DatasetError> {
+    parse_frames(&read_text(path)?, &path.display().to_string())
+}
+
+/// Reads and parses a `scanNNN.pose` file.
+pub fn load_pose(path: &Path) -> Result<TdtkPose, DatasetError> {
+    parse_pose(&read_text(path)?, &path.display().to_string())
 }
 
 impl TdtkScan {
@@ -112,26 +262,15 @@ impl TdtkScan {
     /// two interlaced revolutions); ranges rounded to cm, invalid →
     /// [`NO_ECHO_INVALID`].
     pub fn scan_packet(&self, i: usize, seq: u64, first_beam_stamp_ns: u64) -> ScanPacket {
-        let mut p = ScanPacket::zeroed();
-        p.seq = seq;
-        p.start_angle_cdeg = -9000;
-        p.resolution_cdeg = 50;
-        p.field_of_view_deg = 180;
-        p.value_count = TDTK_BEAMS as u16;
-        p.interlace = 2;
-        p.unit = RangeUnit::Centimetre as u8;
-        for (w, &r) in p.ranges.iter_mut().zip(&self.slices[i].ranges_cm).take(MAX_BEAMS) {
-            *w = if (r - TDTK_INVALID_CM).abs() < 0.05 || r.round() >= f64::from(tilt3d_shared_types::NO_ECHO_MIN) {
+        let layout = LmsLayout { start_angle_cdeg: -9000, resolution_cdeg: 50, field_of_view_deg: 180, interlace: 2 };
+        let words = self.slices[i].ranges_cm.iter().take(MAX_BEAMS).map(|&r| {
+            if (r - TDTK_INVALID_CM).abs() < 0.05 || r.round() >= f64::from(tilt3d_shared_types::NO_ECHO_MIN) {
                 NO_ECHO_INVALID
             } else {
                 r.round() as u16
-            };
-        }
-        p.first_beam_stamp_ns = first_beam_stamp_ns;
-        p.last_beam_stamp_ns = first_beam_stamp_ns + (p.last_beam_phase() * LMS_REVOLUTION_NS as f64).round() as u64;
-        p.host_receive_stamp_ns = p.last_beam_stamp_ns + 15_000_000;
-        p.publish_stamp_ns = p.host_receive_stamp_ns;
-        p
+            }
+        });
+        cm_scan_packet(&layout, seq, first_beam_stamp_ns, words)
     }
 
     /// Replays the scan as a nodding table on a still robot: slice i starts
@@ -202,6 +341,74 @@ mod tests {
         let e = parse(&line.replace(" 100.0", " x"), "f").unwrap_err().to_string();
         assert!(e.contains("not a number"), "{e}");
         assert!(parse("", "f").is_err());
+    }
+
+    #[test]
+    fn pose_file_follows_3dtk_euler_order() {
+        // EulerToMatrix4: M = Rx·Ry·Rz. Rz(90°) turns x into y; Rx(90°)
+        // then turns that y into z: x ↦ z.
+        let p = TdtkPose::from_euler_deg([0.0; 3], [90.0, 0.0, 90.0]);
+        let q = p.apply_cm([1.0, 0.0, 0.0]);
+        assert!((q[0]).abs() < 1e-12 && (q[1]).abs() < 1e-12 && (q[2] - 1.0).abs() < 1e-12, "{q:?}");
+        let text = "10 20 30\n0 0 90\n";
+        let p = parse_pose(text, "s.pose").unwrap();
+        assert_eq!(p.apply_cm([1.0, 0.0, 0.0]).map(|v| (v * 1e9).round() / 1e9), [10.0, 21.0, 30.0]);
+        let e = parse_pose("1 2 3\n", "s.pose").unwrap_err().to_string();
+        assert!(e.contains("s.pose line 1") && e.contains("truncated"), "{e}");
+        let e = parse_pose("1 2 3\n4 5\n", "s.pose").unwrap_err().to_string();
+        assert!(e.contains("s.pose line 2") && e.contains("2 values"), "{e}");
+    }
+
+    #[test]
+    fn frames_take_the_last_line_and_refuse_non_rigid_matrices() {
+        let id = "1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1 2\n";
+        // Column-major: entries 12..14 are the translation.
+        let moved = "0 1 0 0 -1 0 0 0 0 0 1 0 5 6 7 1 1\n";
+        let p = parse_frames(&format!("{id}{moved}"), "f").unwrap();
+        assert_eq!(p.translation_cm, [5.0, 6.0, 7.0]);
+        // Column 0 = (0, 1, 0): x ↦ y.
+        assert_eq!(p.apply_cm([1.0, 0.0, 0.0]), [5.0, 7.0, 7.0]);
+        let e = parse_frames(&format!("{id}2 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1 2\n"), "f").unwrap_err().to_string();
+        assert!(e.contains("f line 2") && e.contains("rigid"), "{e}");
+        let e = parse_frames("1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1\n", "f").unwrap_err().to_string();
+        assert!(e.contains("16 values"), "{e}");
+        assert!(parse_frames("", "f").is_err());
+    }
+
+    #[test]
+    fn tilt3d_pose_is_the_3dtk_pose_seen_in_our_axes() {
+        // Transforming in 3DTK's frame and converting equals converting and
+        // transforming with `to_tilt3d` (a registered pose of the data set).
+        let m = [
+            0.999913,
+            -0.00438033,
+            0.0124237,
+            0.0,
+            0.00421739,
+            0.999905,
+            0.0131114,
+            0.0,
+            -0.0124799,
+            -0.0130579,
+            0.999837,
+            0.0,
+            -3.6331,
+            -9.08315,
+            156.796,
+            1.0,
+        ];
+        let pose = TdtkPose::from_column_major(&m).unwrap();
+        let ours = pose.to_tilt3d();
+        assert!((ours.rotation.determinant() - 1.0).abs() < 1e-3);
+        for p in [[100.0, -40.0, 250.0], [-300.0, 10.0, 50.0]] {
+            let a = to_tilt3d_frame(pose.apply_cm(p)).map(|v| v / 100.0);
+            let b = ours.apply(&nalgebra::Vector3::from(to_tilt3d_frame(p).map(|v| v / 100.0)));
+            for k in 0..3 {
+                assert!((a[k] - b[k]).abs() < 1e-9, "{a:?} vs {b:?}");
+            }
+        }
+        // 156.8 cm along 3DTK's z (forward) is 1.568 m along our x.
+        assert!((ours.translation.x - 1.56796).abs() < 1e-9 && (ours.translation.z + 0.0908315).abs() < 1e-9);
     }
 
     #[test]

@@ -29,13 +29,33 @@ struct Cli {
     /// Start with an empty map even if a checkpoint exists.
     #[arg(long)]
     fresh: bool,
+    /// Fault injection for tests of the overload policy: sleep this long
+    /// inside each scan's processing, as a machine beyond its load would.
+    #[arg(long, default_value_t = 0.0, value_name = "MS")]
+    inject_delay_ms: f64,
 }
 
 fn main() -> Result<()> {
     let cli = Cli::parse();
-    let cfg = tilt3d_common::config::RobotConfig::load_or_default(cli.config.as_deref())?;
+    let mut cfg = tilt3d_common::config::RobotConfig::load_or_default(cli.config.as_deref())?;
+    // Relative paths in the file are relative to the file, not to the working directory.
+    let base = cli.config.as_deref();
+    cfg.mapper.checkpoint_path = tilt3d_common::config::resolve_relative(base, &cfg.mapper.checkpoint_path);
+    cfg.mapper.export_dir = tilt3d_common::config::resolve_relative(base, &cfg.mapper.export_dir);
     tilt3d_common::logging::init("mapper", &cfg.log.filter);
     tilt3d_common::realtime::apply("mapper", &cfg.realtime);
     tilt3d_common::signals::install_usr1();
-    node::run(&cfg, node::Options { beam_log_scans: cli.beam_log_scans, fresh: cli.fresh })
+    anyhow::ensure!(
+        cli.inject_delay_ms.is_finite() && (0.0..=1000.0).contains(&cli.inject_delay_ms),
+        "--inject-delay-ms {} must be within [0, 1000]",
+        cli.inject_delay_ms
+    );
+    node::run(
+        &cfg,
+        node::Options {
+            beam_log_scans: cli.beam_log_scans,
+            fresh: cli.fresh,
+            inject_delay: std::time::Duration::from_secs_f64(cli.inject_delay_ms / 1000.0),
+        },
+    )
 }

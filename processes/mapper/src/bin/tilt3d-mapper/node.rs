@@ -20,11 +20,20 @@ use crate::resume::{self, ResumePoint};
 pub struct Options {
     pub beam_log_scans: usize,
     pub fresh: bool,
+    pub inject_delay: Duration,
 }
+
+/// Scans kept when the mapper has fallen behind: older ones are shed
+/// (counted) so the map and the verdict stay current. The replay of the
+/// scanner's history after a restart is exempt: those scans are the ones
+/// the map is missing.
+const MAX_BACKLOG_SCANS: usize = 3;
 
 /// Overload policy (issue 7): a scan whose processing exceeds the cycle
 /// budget switches the mapper to degraded mode (far-cell smoothing deferred,
 /// the front strip always computed) until a scan fits in half the budget.
+/// If even that falls behind, the backlog beyond [`MAX_BACKLOG_SCANS`] is
+/// shed. Every overrun and shed scan is counted in the heartbeat.
 struct Overload {
     budget_ns: u64,
     overruns: u64,
@@ -37,7 +46,11 @@ impl Overload {
                 self.overruns += 1;
             }
             if !mapper.is_degraded() {
-                tracing::warn!(took_ms = took_ns as f64 * 1e-6, backlog, "cycle overrun: degrading (far-cell smoothing deferred)");
+                tracing::warn!(
+                    took_ms = took_ns as f64 * 1e-6,
+                    backlog,
+                    "cycle overrun: degrading (far-cell smoothing deferred)"
+                );
             }
             mapper.set_degraded(true);
         } else if mapper.is_degraded() && took_ns < self.budget_ns / 2 {
@@ -82,6 +95,7 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
     let (mut skipped_replayed, mut missed_deadlines, mut producer_restarts) = (0u64, 0u64, 0u64);
     let (mut tile_known, mut tile_obstacles) = (0u64, 0u64);
     let mut last_done = resume_at;
+    let (mut first_batch, mut shed_scans) = (true, 0u64);
     let mut scan_batch: Vec<ScanPacket> = Vec::with_capacity(cfg.ipc.scan_history + 4);
 
     tracing::info!(deadline_ms = cfg.ipc.deadline_ms, "mapper running: waiting for scans");
@@ -101,7 +115,10 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
             deadline * 2,
         );
         match result {
-            Ok(iceoryx2::waitset::WaitSetRunResult::TerminationRequest | iceoryx2::waitset::WaitSetRunResult::Interrupt) => break,
+            Ok(
+                iceoryx2::waitset::WaitSetRunResult::TerminationRequest
+                | iceoryx2::waitset::WaitSetRunResult::Interrupt,
+            ) => break,
             Ok(_) => {}
             Err(e) => {
                 tracing::error!(error = ?e, "waitset failed");
@@ -111,11 +128,18 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
         let events = scans.take_events();
         if events.producer_dead || events.producer_created {
             producer_restarts += 1;
-            tracing::warn!(dead = events.producer_dead, created = events.producer_created, "scanner restarted: its sequence starts over");
+            tracing::warn!(
+                dead = events.producer_dead,
+                created = events.producer_created,
+                "scanner restarted: its sequence starts over"
+            );
         }
         if missed && !woke_by_scan {
             missed_deadlines += 1;
-            tracing::warn!(deadline_ms = cfg.ipc.deadline_ms, "no scan within the deadline: checking for dead processes");
+            tracing::warn!(
+                deadline_ms = cfg.ipc.deadline_ms,
+                "no scan within the deadline: checking for dead processes"
+            );
             ipc.cleanup_dead_nodes();
         }
 
@@ -135,7 +159,16 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
         })?;
 
         let backlog = scan_batch.len();
-        for scan in &scan_batch {
+        let mut first = 0;
+        if !first_batch && backlog > MAX_BACKLOG_SCANS {
+            first = backlog - MAX_BACKLOG_SCANS;
+            shed_scans += first as u64;
+            tracing::warn!(shed = first, backlog, "mapper behind: shedding the oldest scans to stay current");
+        }
+        if backlog > 0 {
+            first_batch = false;
+        }
+        for scan in &scan_batch[first..] {
             // A restarted mapper receives the scanner's history: skip what
             // its checkpoint already holds.
             if scan.host_receive_stamp_ns <= resume_at.last_receive_stamp_ns {
@@ -143,18 +176,27 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
                 continue;
             }
             let t0 = monotonic_ns();
+            if !opts.inject_delay.is_zero() {
+                std::thread::sleep(opts.inject_delay);
+            }
             if let Some(report) = mapper.process_scan(scan)
                 && let Some(log) = beam_log.as_mut()
                 && log.rows() < opts.beam_log_scans
             {
                 let _ = log.push(report);
             }
-            last_done = ResumePoint { last_receive_stamp_ns: scan.host_receive_stamp_ns, last_seq: scan.seq };
+            last_done = ResumePoint {
+                last_receive_stamp_ns: scan.host_receive_stamp_ns,
+                last_seq: scan.seq,
+                scans_processed_total: last_done.scans_processed_total + 1,
+            };
             let now = monotonic_ns();
             mapper.forget(now);
             tiles.publish_with(|t| {
                 if mapper.fill_local_tile(t) {
-                    tile_known = t.elevation_steps.iter().filter(|&&e| e != tilt3d_shared_types::ELEVATION_UNKNOWN).count() as u64;
+                    tile_known =
+                        t.elevation_steps.iter().filter(|&&e| e != tilt3d_shared_types::ELEVATION_UNKNOWN).count()
+                            as u64;
                     tile_obstacles = t.obstacle.iter().filter(|&&o| o >= 1).count() as u64;
                 }
                 t.seq = tile_seq;
@@ -191,13 +233,23 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
             }
         }
         if tilt3d_common::signals::take_usr1() {
-            write_export(&mapper, cfg, beam_log.as_ref(), &latency);
+            write_export(
+                &mapper,
+                cfg,
+                beam_log.as_ref(),
+                &latency,
+                LoopStats {
+                    scans_total: last_done.scans_processed_total,
+                    overruns: overload.overruns,
+                    shed_scans,
+                    missed_deadlines,
+                },
+            );
         }
         let c = *mapper.counters();
         let lat = latency.summary();
         heartbeat.tick(&[
-            ("scans", c.scans_processed),
-            ("scans_received", c.scans_received),
+            ("scans", last_done.scans_processed_total),
             ("cells", tile_known),
             ("obstacle_cells", tile_obstacles),
             ("latency_p50_us", lat.p50_us),
@@ -208,6 +260,7 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
             ("seq_breaks", c.seq_breaks),
             ("bad_packets", c.bad_packets),
             ("overruns", overload.overruns),
+            ("shed_scans", shed_scans),
             ("degraded_scans", c.degraded_scans),
             ("missed_deadlines", missed_deadlines),
             ("producer_restarts", producer_restarts),
@@ -225,11 +278,31 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
     if let Err(e) = resume::save(&mapper, last_done, &ckpt_path) {
         tracing::error!(error = %format!("{e:#}"), "final checkpoint failed");
     }
-    write_export(&mapper, cfg, beam_log.as_ref(), &latency);
+    write_export(
+        &mapper,
+        cfg,
+        beam_log.as_ref(),
+        &latency,
+        LoopStats {
+            scans_total: last_done.scans_processed_total,
+            overruns: overload.overruns,
+            shed_scans,
+            missed_deadlines,
+        },
+    );
     Ok(())
 }
 
-fn write_export(mapper: &Mapper, cfg: &RobotConfig, beams: Option<&BeamLog>, latency: &LatencyHistogram) {
+/// Counters of the process loop (not the mapping core) for mapper_stats.json.
+#[derive(Debug, Clone, Copy, Default)]
+struct LoopStats {
+    scans_total: u64,
+    overruns: u64,
+    shed_scans: u64,
+    missed_deadlines: u64,
+}
+
+fn write_export(mapper: &Mapper, cfg: &RobotConfig, beams: Option<&BeamLog>, latency: &LatencyHistogram, l: LoopStats) {
     let dir = &cfg.mapper.export_dir;
     let stamp = monotonic_ns();
     if let Err(e) = mapper.export_map(dir, stamp) {
@@ -243,11 +316,13 @@ fn write_export(mapper: &Mapper, cfg: &RobotConfig, beams: Option<&BeamLog>, lat
     }
     let c = mapper.counters();
     let stats = format!(
-        "{{\n  \"latency_receive_to_publish_us\": {},\n  \"scans_received\": {},\n  \"scans_processed\": {},\n  \
+        "{{\n  \"latency_receive_to_publish_us\": {},\n  \"scans_received\": {},\n  \"scans_processed\": {},\n  \"scans_processed_this_instance\": {},\n  \
          \"beams_used\": {},\n  \"beams_no_echo\": {},\n  \"beams_daf_rejected\": {},\n  \"beams_unused\": {},\n  \
-         \"beams_state_missing\": {},\n  \"seq_breaks\": {},\n  \"bad_packets\": {},\n  \"degraded_scans\": {}\n}}\n",
+         \"beams_state_missing\": {},\n  \"seq_breaks\": {},\n  \"bad_packets\": {},\n  \"degraded_scans\": {},\n  \"overruns\": {},\n  \"shed_scans\": {},\n  \
+         \"missed_deadlines\": {}\n}}\n",
         latency.summary().to_json(),
         c.scans_received,
+        l.scans_total,
         c.scans_processed,
         c.beams_used,
         c.beams_no_echo,
@@ -256,7 +331,10 @@ fn write_export(mapper: &Mapper, cfg: &RobotConfig, beams: Option<&BeamLog>, lat
         c.beams_state_missing,
         c.seq_breaks,
         c.bad_packets,
-        c.degraded_scans
+        c.degraded_scans,
+        l.overruns,
+        l.shed_scans,
+        l.missed_deadlines
     );
     if let Err(e) = std::fs::write(dir.join("mapper_stats.json"), stats) {
         tracing::error!(error = %e, "writing mapper_stats.json failed");

@@ -1,0 +1,120 @@
+//! `tilt3d-replay`: a real scanner log through the DAF and the mapping core.
+//!
+//! ```text
+//! tilt3d-replay --3dtk PATH/scanNNN --out DIR [--config robot.toml]
+//! tilt3d-replay --carmen FILE.log.gz --out DIR [--config robot.toml] [--scanner-height-m H]
+//! ```
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Parser;
+use tilt3d_config::RobotConfig;
+use tilt3d_replay::carmen::CarmenOptions;
+use tilt3d_replay::tdtk::TdtkOptions;
+use tilt3d_replay::{Progress, ReplaySummary};
+
+/// Replay a real scanner log through the tilt3d DAF and mapping core.
+///
+/// Writes into DIR: the map export (elevation.npy, obstacle.npy, meta.json;
+/// world frame x forward, y left, z up), the per-beam decisions
+/// (beams_seq.npy, beams_range_cm.npy, beams_decision.npy), robot_path.npy,
+/// map.png, points.ply (world points; green = accepted by the DAF, red =
+/// rejected) and replay.json (what was run, with which imposed settings).
+#[derive(Debug, Parser)]
+#[command(name = "tilt3d-replay", version)]
+#[command(group(clap::ArgGroup::new("log").required(true).args(["tdtk", "carmen"])))]
+struct Args {
+    /// A 3DTK nodding-LMS scan: PATH/scanNNN (reads scanNNN_ranges_cm.txt and
+    /// the last line of scanNNN.frames, else scanNNN.pose). The mount is set
+    /// to the scanner on the tilt axis (d0 = d1 = d2 = 0).
+    #[arg(long = "3dtk", value_name = "PATH/scanNNN")]
+    tdtk: Option<PathBuf>,
+    /// A 2-D CARMEN log (FLASER lines; gzip or plain), mapped as a horizontal
+    /// scan plane at the scanner height; unseen cells are ground (blind-area
+    /// policy "zero"), hole filling is off, beams mark the cells they
+    /// crossed as judged.
+    #[arg(long, value_name = "FILE")]
+    carmen: Option<PathBuf>,
+    /// Output directory (created if missing).
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// Robot configuration (TOML); default: the built-in defaults.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// 3DTK: top of the map's height band, metres of world z (z = 0 is the
+    /// tilt axis of the scan the poses are relative to); the sweep sees the
+    /// ceiling ~1.8-2.1 m up, which must not become the map.
+    #[arg(long, value_name = "M", default_value_t = TdtkOptions::default().max_height_m)]
+    max_height_m: f64,
+    /// CARMEN: height of the scan plane, metres (default: the config's
+    /// mount.d0_m + mount.d1_m).
+    #[arg(long, value_name = "M")]
+    scanner_height_m: Option<f64>,
+    /// CARMEN: nominal time between logged scans, seconds (the logs'
+    /// timestamps are unusable); sets the DAF's robot speed and the
+    /// forgetting clock.
+    #[arg(long, value_name = "S", default_value_t = CarmenOptions::default().scan_period_s)]
+    scan_period_s: f64,
+    /// CARMEN: replay only the first N scans.
+    #[arg(long, value_name = "N")]
+    max_scans: Option<usize>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+fn main() -> anyhow::Result<()> {
+    let args = Args::parse();
+    let cfg = RobotConfig::load_or_default(args.config.as_deref()).context("loading the configuration")?;
+    tilt3d_common::logging::init("tilt3d-replay", &cfg.log.filter);
+    // Drawn from the first scan on, after the loaders have logged.
+    let bar = indicatif::ProgressBar::hidden();
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{prefix} [{bar:40}] {pos}/{len} scans, {elapsed} (ETA {eta})")
+            .expect("a valid template")
+            .progress_chars("=> "),
+    );
+    let mut progress = |p: Progress| {
+        if bar.length() != Some(p.scans_total as u64) {
+            bar.set_length(p.scans_total as u64);
+            if !args.quiet {
+                bar.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+            }
+        }
+        bar.set_position(p.scans_done as u64);
+    };
+    let started = std::time::Instant::now();
+    let summary: ReplaySummary = if let Some(base) = &args.tdtk {
+        bar.set_prefix("3DTK");
+        let opts = TdtkOptions { max_height_m: args.max_height_m };
+        tilt3d_replay::tdtk::replay_3dtk(base, &args.out, &cfg, &opts, &mut progress)
+            .with_context(|| format!("replaying {}", base.display()))?
+    } else {
+        let log = args.carmen.as_ref().expect("clap requires one log");
+        bar.set_prefix("CARMEN");
+        let opts = CarmenOptions {
+            scanner_height_m: args.scanner_height_m,
+            scan_period_s: args.scan_period_s,
+            max_scans: args.max_scans,
+        };
+        tilt3d_replay::carmen::replay_carmen(log, &args.out, &cfg, &opts, &mut progress)
+            .with_context(|| format!("replaying {}", log.display()))?
+    };
+    bar.finish_and_clear();
+    let c = &summary.counters;
+    tracing::info!(
+        out = %summary.out_dir.display(),
+        scans = summary.scans,
+        beams_used = c.beams_used,
+        beams_daf_rejected = c.beams_daf_rejected,
+        beams_no_echo = c.beams_no_echo,
+        beams_unused = c.beams_unused,
+        obstacle_cells = summary.obstacle_cells,
+        free_cells = summary.free_cells,
+        unknown_cells = summary.unknown_cells,
+        seconds = started.elapsed().as_secs_f64(),
+        "done"
+    );
+    Ok(())
+}
