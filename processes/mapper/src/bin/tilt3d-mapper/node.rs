@@ -98,6 +98,18 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
     let (mut first_batch, mut shed_scans) = (true, 0u64);
     let mut scan_batch: Vec<ScanPacket> = Vec::with_capacity(cfg.ipc.scan_history + 4);
 
+    // The loop's counters for mapper_stats.json, as they stand.
+    macro_rules! loop_stats {
+        () => {
+            LoopStats {
+                scans_total: last_done.scans_processed_total,
+                overruns: overload.overruns,
+                shed_scans,
+                missed_deadlines,
+            }
+        };
+    }
+
     tracing::info!(deadline_ms = cfg.ipc.deadline_ms, "mapper running: waiting for scans");
     loop {
         let mut woke_by_scan = false;
@@ -233,18 +245,7 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
             }
         }
         if tilt3d_common::signals::take_usr1() {
-            write_export(
-                &mapper,
-                cfg,
-                beam_log.as_ref(),
-                &latency,
-                LoopStats {
-                    scans_total: last_done.scans_processed_total,
-                    overruns: overload.overruns,
-                    shed_scans,
-                    missed_deadlines,
-                },
-            );
+            write_export(&mapper, cfg, beam_log.as_ref(), &latency, loop_stats!());
         }
         let c = *mapper.counters();
         let lat = latency.summary();
@@ -278,18 +279,7 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
     if let Err(e) = resume::save(&mapper, last_done, &ckpt_path) {
         tracing::error!(error = %format!("{e:#}"), "final checkpoint failed");
     }
-    write_export(
-        &mapper,
-        cfg,
-        beam_log.as_ref(),
-        &latency,
-        LoopStats {
-            scans_total: last_done.scans_processed_total,
-            overruns: overload.overruns,
-            shed_scans,
-            missed_deadlines,
-        },
-    );
+    write_export(&mapper, cfg, beam_log.as_ref(), &latency, loop_stats!());
     Ok(())
 }
 
