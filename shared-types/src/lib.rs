@@ -21,6 +21,7 @@ use bytemuck::{Pod, Zeroable};
 use iceoryx2_bb_derive_macros::ZeroCopySend;
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 
+pub mod recording;
 pub mod services;
 
 /// Wire-format version. Part of every iceoryx2 type name (`tilt3d.<Type>.v<N>`).
