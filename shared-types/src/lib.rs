@@ -27,7 +27,7 @@ pub mod services;
 /// Wire-format version. Part of every iceoryx2 type name (`tilt3d.<Type>.v<N>`).
 /// A change of any struct below must bump it, together with the literal in
 /// each `#[type_name]` (a unit test checks they agree).
-pub const WIRE_VERSION: u32 = 1;
+pub const WIRE_VERSION: u32 = 2;
 
 /// Capacity of [`ScanPacket::ranges`]: the largest LMS291 variant
 /// (100° at 0.25° = 401 values; 180° at 0.5° = 361; 1° = 181 / 101).
@@ -72,7 +72,7 @@ pub enum RangeUnit {
 /// [`ScanPacket::beam_stamp_ns`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Pod, Zeroable, ZeroCopySend)]
-#[type_name("tilt3d.ScanPacket.v1")]
+#[type_name("tilt3d.ScanPacket.v2")]
 pub struct ScanPacket {
     /// Scanner-process sequence number, +1 per published scan. A gap means a
     /// scan was lost or dropped as corrupt; consumers must not treat the
@@ -105,7 +105,12 @@ pub struct ScanPacket {
     /// Count of beams whose field/flag bits were set (informational).
     pub flagged_beams: u16,
     /// Reserved, zero.
-    pub _reserved2: [u8; 6],
+    pub _reserved2: [u8; 2],
+    /// Query mode: from the request written to the last byte of its reply,
+    /// µs, so `host_receive_stamp_ns − 1000 · reply_wait_us` is when the
+    /// host's 40 ms query cycle asked for this scan (system.md §1). 0 when
+    /// the scanner streams.
+    pub reply_wait_us: u32,
     /// Distances in `unit`; values ≥ [`NO_ECHO_MIN`] are no-echo codes.
     /// Entries at and beyond `value_count` are zero.
     pub ranges: [u16; MAX_BEAMS],
@@ -135,7 +140,8 @@ impl ScanPacket {
             telegram_status: 0,
             _reserved: 0,
             flagged_beams: 0,
-            _reserved2: [0; 6],
+            _reserved2: [0; 2],
+            reply_wait_us: 0,
             ranges: [0; MAX_BEAMS],
             _pad: [0; 2],
         }
@@ -164,6 +170,13 @@ impl ScanPacket {
         let sweep = f64::from(self.field_of_view_deg) / 360.0;
         let within = if per_pass == 0 { 0.0 } else { k as f64 / per_pass as f64 };
         pass as f64 + within * sweep
+    }
+
+    /// When the host asked for this scan (query mode), from
+    /// [`Self::reply_wait_us`]; `None` when the scanner streams.
+    pub fn request_stamp_ns(&self) -> Option<u64> {
+        (self.reply_wait_us > 0)
+            .then(|| self.host_receive_stamp_ns.saturating_sub(u64::from(self.reply_wait_us) * 1000))
     }
 
     /// The time of beam `j`, interpolated between `first_beam_stamp_ns` and
@@ -245,7 +258,7 @@ pub mod turntable_faults {
 /// The turntable's angles at one instant (system.md §2), published at ≥ 200 Hz.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable, ZeroCopySend)]
-#[type_name("tilt3d.TurntableState.v1")]
+#[type_name("tilt3d.TurntableState.v2")]
 pub struct TurntableState {
     pub seq: u64,
     /// The instant the angles below hold (CLOCK_MONOTONIC).
@@ -278,7 +291,7 @@ pub mod pose_flags {
 /// The robot's dead-reckoned pose (system.md §4, Eq. 6–7), ≥ 100 Hz.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable, ZeroCopySend)]
-#[type_name("tilt3d.PoseStamped.v1")]
+#[type_name("tilt3d.PoseStamped.v2")]
 pub struct PoseStamped {
     pub seq: u64,
     /// The instant the pose holds (CLOCK_MONOTONIC).
@@ -327,7 +340,7 @@ pub const OBSTACLE_MAX: i8 = 9;
 /// stored at index `a * TILE_CELLS + b`.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Pod, Zeroable, ZeroCopySend)]
-#[type_name("tilt3d.GridTile.v1")]
+#[type_name("tilt3d.GridTile.v2")]
 pub struct GridTile {
     pub seq: u64,
     /// When the mapper published this tile.
@@ -378,7 +391,7 @@ impl StripState {
 /// The flatness verdict of the front strip (system.md §9), once per cycle.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable, ZeroCopySend)]
-#[type_name("tilt3d.FlatnessVerdict.v1")]
+#[type_name("tilt3d.FlatnessVerdict.v2")]
 pub struct FlatnessVerdict {
     pub seq: u64,
     pub stamp_ns: u64,
@@ -401,14 +414,14 @@ const _: () = assert!(core::mem::size_of::<FlatnessVerdict>() == 48);
 const _: () = assert!(core::mem::align_of::<FlatnessVerdict>() == 8);
 
 /// Number of named counters in a [`Heartbeat`].
-pub const HEARTBEAT_COUNTERS: usize = 16;
+pub const HEARTBEAT_COUNTERS: usize = 24;
 /// Bytes of a counter or role name (ASCII, NUL-padded).
 pub const NAME_BYTES: usize = 24;
 
 /// One named health counter.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Pod, Zeroable, ZeroCopySend)]
-#[type_name("tilt3d.Counter.v1")]
+#[type_name("tilt3d.Counter.v2")]
 pub struct Counter {
     pub name: [u8; NAME_BYTES],
     pub value: u64,
@@ -418,7 +431,7 @@ pub struct Counter {
 /// that `tilt3d-status` needs no per-process knowledge.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Pod, Zeroable, ZeroCopySend)]
-#[type_name("tilt3d.Heartbeat.v1")]
+#[type_name("tilt3d.Heartbeat.v2")]
 pub struct Heartbeat {
     pub seq: u64,
     pub stamp_ns: u64,
@@ -466,7 +479,7 @@ impl Heartbeat {
 /// Request to the turntable controller (iceoryx2 request-response).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable, ZeroCopySend)]
-#[type_name("tilt3d.TurntableCommand.v1")]
+#[type_name("tilt3d.TurntableCommand.v2")]
 pub struct TurntableCommand {
     /// [`TurntableCommandKind`] as u32.
     pub kind: u32,
@@ -510,7 +523,7 @@ pub const REASON_BYTES: usize = 120;
 /// The turntable controller's answer to a [`TurntableCommand`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable, ZeroCopySend)]
-#[type_name("tilt3d.TurntableReply.v1")]
+#[type_name("tilt3d.TurntableReply.v2")]
 pub struct TurntableReply {
     /// 1 = accepted, 0 = refused (see `reason`).
     pub accepted: u32,
@@ -562,6 +575,7 @@ mod tests {
         assert_eq!(offset_of!(ScanPacket, unit), 49);
         assert_eq!(offset_of!(ScanPacket, telegram_status), 50);
         assert_eq!(offset_of!(ScanPacket, flagged_beams), 52);
+        assert_eq!(offset_of!(ScanPacket, reply_wait_us), 56);
         assert_eq!(offset_of!(ScanPacket, ranges), 60);
     }
 

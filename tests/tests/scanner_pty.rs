@@ -15,9 +15,11 @@ use tilt3d_config::ScannerConfig;
 use tilt3d_scanner::codec::{
     self, Baud, CONFIG_BLOCK_BYTES, ModeSwitchResult, Reply, ScanGeometry, ValueUnit, config_offset, parse_telegram,
 };
+use tilt3d_scanner::clock::transfer_time_ns;
+use tilt3d_scanner::schedule::QuerySchedule;
 use tilt3d_scanner::stream::{DecoderEvent, Direction, StreamDecoder};
 use tilt3d_scanner::{Lms291Driver, RunEvent, ScannerCounters, monotonic_ns};
-use tilt3d_shared_types::{RangeUnit, ScanPacket};
+use tilt3d_shared_types::{LMS_REVOLUTION_NS, RangeUnit, ScanPacket};
 use tilt3d_sim_devices::lms291::{
     FACTORY_CONFIG, FaultConfig, Lms291Handle, SentScan, TestPattern, VirtualLms291, VirtualLmsConfig,
 };
@@ -121,6 +123,31 @@ fn init_at_9600_switches_to_500k_and_scans_flow_at_25_hz() {
     // machine); a cycle restarted after each reply would give ~15 Hz. The
     // margin below 25 is for a machine loaded by other builds.
     assert!((21.0..=25.5).contains(&rate), "scan rate {rate:.2} Hz");
+    // The query cycle itself: requests on a 40 ms grid phase-locked to the
+    // mirror (scanner::schedule). The median request period is the cycle,
+    // and the replies come back in the lock's two phases (lead + tail and
+    // lead + 13.33 ms + tail after their requests); a free-running cycle
+    // drifts through every wait from 17.6 to 44.3 ms and slips whenever its
+    // request lands just after a completion.
+    let requests: Vec<u64> = scans.iter().map(|p| p.request_stamp_ns().expect("query mode stamps its request")).collect();
+    let mut periods: Vec<u64> = requests.windows(2).map(|w| w[1] - w[0]).collect();
+    periods.sort_unstable();
+    let median_period = periods[periods.len() / 2];
+    assert!(median_period.abs_diff(40_000_000) < 200_000, "median request period {median_period} ns");
+    let tail_ns = 3_000_000 + transfer_time_ns(732, 500_000);
+    let grid_ns = 2 * LMS_REVOLUTION_NS;
+    let lead_ns = QuerySchedule::new(40_000_000, grid_ns, tail_ns).lead_ns();
+    let phases_us = [(lead_ns + tail_ns) / 1000, (lead_ns + grid_ns / 2 + tail_ns) / 1000];
+    let in_phase = scans.iter().filter(|p| phases_us.iter().any(|&w| u64::from(p.reply_wait_us).abs_diff(w) < 1_000)).count();
+    let in_phase_share = in_phase as f64 / scans.len() as f64;
+    // Idle: > 80 %; a drifting cycle: ~10 % (2 ms windows in a 27 ms
+    // spread). The margin is for a machine loaded by parallel builds.
+    assert!(in_phase_share > 0.4, "{:.0} % of replies in the locked phases {phases_us:?} µs", in_phase_share * 100.0);
+    eprintln!(
+        "median request period {median_period} ns, {:.0} % of replies in the locked phases {phases_us:?} µs, slips {}",
+        in_phase_share * 100.0,
+        counters.cycle_slips
+    );
 
     // Every delivered scan is one the device sent, in order. Its stamps
     // follow the timestamp model: the device began sending `latency` after

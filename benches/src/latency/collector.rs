@@ -13,9 +13,15 @@
 //!   (`GridTile::scan_receive_stamp_ns`) but cannot be made before scan i+1
 //!   arrived; that deliberate one-scan delay is reported on its own
 //!   (`daf_delay`) and the mapper's own time is measured from scan i+1;
-//! - the 40 ms cycle: the period between successive scans' receive stamps,
-//!   its deviation from the configured cycle, and the deadlines missed
-//!   (period > cycle + tolerance, or a lost scan).
+//! - the 40 ms cycle (system.md §1): in query mode the period between
+//!   successive requests (`ScanPacket::request_stamp_ns`) and its deviation
+//!   from the configured cycle; a cycle's deadline is its next request: a
+//!   deadline is missed when the query loop slipped (period > cycle +
+//!   tolerance), when the tile the mapper made on receiving the cycle's scan
+//!   was published after the next request was due, or when a scan was
+//!   lost. Without request stamps (streaming), receive stamps stand in.
+//! - the reply wait: request → last byte of its scan (the mirror and the
+//!   wire, not our code: reported, never a stage of ours).
 
 use serde::Serialize;
 use tilt3d_common::stats::LatencyHistogram;
@@ -35,8 +41,11 @@ pub struct Counts {
     pub scans: u64,
     pub tiles: u64,
     pub verdicts: u64,
-    /// Cycles whose period exceeded cycle + tolerance, plus one per gap.
+    /// Cycles that missed their deadline: the loop slipped, the mapper's
+    /// tile came after the next request, or the scan was lost (one per gap).
     pub missed_deadlines: u64,
+    /// Of those, tiles published after their cycle's next request.
+    pub late_tiles: u64,
     /// Scans missing from the sequence (CRC drops, timeouts).
     pub lost_scans: u64,
     /// The scanner's sequence went back: it was restarted.
@@ -75,8 +84,10 @@ pub struct StageCollector {
     scan_to_tile: LatencyHistogram,
     cycle_period: LatencyHistogram,
     cycle_deviation: LatencyHistogram,
+    reply_wait: LatencyHistogram,
     counts: Counts,
-    recent: [(u64, u64); RECENT_SCANS],
+    /// (seq, receive stamp, cycle start: request stamp or receive stamp).
+    recent: [(u64, u64, u64); RECENT_SCANS],
     recent_len: usize,
     recent_next: usize,
     last_scan: Option<(u64, u64)>,
@@ -105,8 +116,9 @@ impl StageCollector {
             scan_to_tile: LatencyHistogram::new(),
             cycle_period: LatencyHistogram::new(),
             cycle_deviation: LatencyHistogram::new(),
+            reply_wait: LatencyHistogram::new(),
             counts: Counts::default(),
-            recent: [(0, 0); RECENT_SCANS],
+            recent: [(0, 0, 0); RECENT_SCANS],
             recent_len: 0,
             recent_next: 0,
             last_scan: None,
@@ -119,14 +131,20 @@ impl StageCollector {
 
     /// The receive stamp of scan `seq`, if it is among the recent ones.
     pub fn scan_receive_ns(&self, seq: u64) -> Option<u64> {
-        self.recent[..self.recent_len].iter().find(|(s, _)| *s == seq).map(|&(_, r)| r)
+        self.recent_of(seq).map(|(r, _)| r)
+    }
+
+    /// (receive stamp, cycle start) of scan `seq`, if it is among the recent ones.
+    fn recent_of(&self, seq: u64) -> Option<(u64, u64)> {
+        self.recent[..self.recent_len].iter().find(|(s, _, _)| *s == seq).map(|&(_, r, c)| (r, c))
     }
 
     /// One ScanPacket; `wake_ns` is when the bench's subscriber was woken.
     pub fn on_scan(&mut self, p: &ScanPacket, wake_ns: u64) {
         self.counts.scans_seen += 1;
         let recv = p.host_receive_stamp_ns;
-        self.recent[self.recent_next] = (p.seq, recv);
+        let cycle_start = p.request_stamp_ns().unwrap_or(recv);
+        self.recent[self.recent_next] = (p.seq, recv, cycle_start);
         self.recent_next = (self.recent_next + 1) % RECENT_SCANS;
         self.recent_len = (self.recent_len + 1).min(RECENT_SCANS);
 
@@ -139,18 +157,23 @@ impl StageCollector {
         match step {
             Some((std::cmp::Ordering::Equal, _, _)) => return, // history replayed on reconnect
             Some((std::cmp::Ordering::Less, _, _)) => self.counts.scanner_restarts += 1,
-            Some((std::cmp::Ordering::Greater, 1, last_recv)) if recording => self.record_period(last_recv, recv),
+            Some((std::cmp::Ordering::Greater, 1, last_start)) if recording => {
+                self.record_period(last_start, cycle_start)
+            }
             Some((std::cmp::Ordering::Greater, gap, _)) if recording && gap > 1 => {
                 self.counts.lost_scans += gap - 1;
                 self.counts.missed_deadlines += 1;
             }
             _ => {}
         }
-        self.last_scan = Some((p.seq, recv));
+        self.last_scan = Some((p.seq, cycle_start));
         if !recording {
             return;
         }
         self.counts.scans += 1;
+        if let Some(request) = p.request_stamp_ns() {
+            self.reply_wait.record_ns(recv - request);
+        }
         match span(recv, p.publish_stamp_ns) {
             Some(d) => self.scanner.record_ns(d),
             None => self.counts.bad_stamps += 1,
@@ -161,8 +184,8 @@ impl StageCollector {
         }
     }
 
-    fn record_period(&mut self, last_recv: u64, recv: u64) {
-        let Some(period) = span(last_recv, recv) else {
+    fn record_period(&mut self, last_start: u64, start: u64) {
+        let Some(period) = span(last_start, start) else {
             self.counts.bad_stamps += 1;
             return;
         };
@@ -215,6 +238,14 @@ impl StageCollector {
             }
             None => self.counts.bad_stamps += 1,
         }
+        // The tile is the work of the cycle whose scan (i+1) let the DAF
+        // judge scan i: it is due before that cycle's next request.
+        if let Some((_, start)) = self.recent_of(t.scan_seq + 1)
+            && t.stamp_ns > start + self.cycle_ns
+        {
+            self.counts.late_tiles += 1;
+            self.counts.missed_deadlines += 1;
+        }
     }
 
     /// One FlatnessVerdict (the DAF delay is recorded from tiles only: one
@@ -246,8 +277,13 @@ impl StageCollector {
             s("scan_to_tile_total", "scan i received -> its GridTile published (all included)", &self.scan_to_tile),
             s("ipc_hop_tile", "GridTile published -> bench subscriber woken (29 KiB)", &self.hop_tile),
             s("ipc_hop_verdict", "FlatnessVerdict published -> bench subscriber woken", &self.hop_verdict),
-            s("cycle_period", "successive ScanPacket receive stamps", &self.cycle_period),
+            s(
+                "cycle_period",
+                "successive scan requests (query loop; receive stamps when streaming)",
+                &self.cycle_period,
+            ),
             s("cycle_jitter", "|period - configured cycle|", &self.cycle_deviation),
+            s("reply_wait", "request -> last byte of its scan (mirror + wire, the device's time)", &self.reply_wait),
         ]
     }
 }
@@ -298,6 +334,35 @@ mod tests {
         assert_eq!(n.missed_deadlines, 1);
         assert_eq!((n.period_min_ns, n.period_max_ns), (40 * MS, 47 * MS));
         assert_eq!(n.lost_scans, 0);
+    }
+
+    fn queried(seq: u64, request: u64, recv: u64) -> ScanPacket {
+        let mut p = scan(seq, recv, recv + 100 * US);
+        p.reply_wait_us = ((recv - request) / US) as u32;
+        p
+    }
+
+    #[test]
+    fn query_mode_cycle_is_the_request_period_and_late_tiles_miss_it() {
+        let mut c = StageCollector::new(40 * MS, 5 * MS, T0);
+        // Requests on the 40 ms grid; replies in the two mirror phases
+        // (21 and 34 ms): receive periods 53 / 27 ms, yet no missed cycle.
+        let mut recv = Vec::new();
+        for i in 0..6u64 {
+            let request = T0 + i * 40 * MS;
+            let r = request + if i % 2 == 0 { 21 * MS } else { 34 * MS };
+            recv.push(r);
+            c.on_scan(&queried(i + 1, request, r), r + 200 * US);
+        }
+        assert_eq!(summary(&c.stages(), "cycle_period").max_us, 40_000);
+        assert_eq!(summary(&c.stages(), "reply_wait").max_us, 34_000);
+        assert_eq!(c.counts().missed_deadlines, 0);
+        // Tile of scan 1 made on scan 2 (requested at T0 + 40): in time at
+        // +78 ms, late at +81 ms (the next request was due at +80).
+        c.on_tile(&tile(1, recv[0], T0 + 78 * MS), T0 + 78 * MS);
+        assert_eq!(c.counts().missed_deadlines, 0);
+        c.on_tile(&tile(2, recv[1], T0 + 121 * MS), T0 + 121 * MS);
+        assert_eq!((c.counts().missed_deadlines, c.counts().late_tiles), (1, 1));
     }
 
     #[test]

@@ -50,7 +50,7 @@ use tilt3d_shared_types::{FlatnessVerdict, GridTile, ScanPacket, services};
 
 use crate::machine::MachineInfo;
 use collector::{Counts, Stage, StageCollector};
-use system::{Hog, ProcessScheduling};
+use system::{CpuUse, Hog, ProcessScheduling};
 use world::Motion;
 
 /// Load and scheduling of a latency run.
@@ -139,6 +139,10 @@ pub struct GroupInfo {
     pub ipc_prefix: String,
     /// Scheduling of the group's processes and of the bench, after the warm-up.
     pub processes: Vec<ProcessScheduling>,
+    /// CPU use of each process over the measurement (% of one core).
+    pub cpu: Vec<CpuUse>,
+    /// The robot processes together (simulator, launcher and bench excluded).
+    pub group_cpu_percent_of_one_core: f64,
     /// The launcher's summary.json (its own counters, the mapper's statistics).
     pub launcher_summary: Option<serde_json::Value>,
 }
@@ -181,13 +185,14 @@ pub fn format_table(r: &LatencyReport) -> String {
     let c = &r.counts;
     let _ = writeln!(
         s,
-        "scans {} (seen {}), tiles {}, verdicts {}; missed deadlines {}, lost scans {}, scanner restarts {}, \
-         bad stamps {}, outputs without a DAF successor {}",
+        "scans {} (seen {}), tiles {}, verdicts {}; missed deadlines {} (late tiles {}), lost scans {}, \
+         scanner restarts {}, bad stamps {}, outputs without a DAF successor {}",
         c.scans,
         c.scans_seen,
         c.tiles,
         c.verdicts,
         c.missed_deadlines,
+        c.late_tiles,
         c.lost_scans,
         c.scanner_restarts,
         c.bad_stamps,
@@ -203,6 +208,20 @@ pub fn format_table(r: &LatencyReport) -> String {
             p.priority,
             p.cpus,
             if p.set_by.is_empty() { String::new() } else { format!("  (set by {})", p.set_by) }
+        );
+    }
+    if !r.group.cpu.is_empty() {
+        let each: Vec<String> = r
+            .group
+            .cpu
+            .iter()
+            .map(|c| format!("{} {:.1}", c.name.trim_start_matches("tilt3d-"), c.percent_of_one_core))
+            .collect();
+        let _ = writeln!(
+            s,
+            "CPU (% of one core over the measurement): robot processes {:.1}; {}",
+            r.group.group_cpu_percent_of_one_core,
+            each.join(", ")
         );
     }
     if let Some(e) = &r.ended_early {
@@ -480,7 +499,12 @@ pub fn run(args: &LatencyArgs) -> Result<LatencyReport> {
     }
     // The group and the bench's node are gone now.
     crate::remove_run_shm(&robot.ipc.prefix);
-    let (collector, ended_early, processes) = outcome?;
+    let (collector, ended_early, processes, cpu) = outcome?;
+    let group_cpu_percent_of_one_core = cpu
+        .iter()
+        .filter(|c| ROBOT_PROCESSES.iter().any(|r| c.name == format!("tilt3d-{r}")))
+        .map(|c| c.percent_of_one_core)
+        .sum();
     let counts = collector.counts();
     if counts.scans_seen == 0 {
         bail!(
@@ -510,6 +534,8 @@ pub fn run(args: &LatencyArgs) -> Result<LatencyReport> {
             ipc_root_path: robot.ipc.root_path.display().to_string(),
             ipc_prefix: robot.ipc.prefix.clone(),
             processes,
+            cpu,
+            group_cpu_percent_of_one_core,
             launcher_summary,
         },
         stages: collector.stages(),
@@ -566,7 +592,7 @@ fn check_scheduling(
     out
 }
 
-type Measured = (StageCollector, Option<String>, Vec<ProcessScheduling>);
+type Measured = (StageCollector, Option<String>, Vec<ProcessScheduling>, Vec<CpuUse>);
 
 fn measure(
     args: &LatencyArgs,
@@ -644,7 +670,7 @@ fn measure(
         }
     }
     if ended_early.is_some() {
-        return Ok((probe, ended_early, processes));
+        return Ok((probe, ended_early, processes, Vec::new()));
     }
 
     // 2. Warm-up, then the measurement: only messages stamped after the
@@ -657,8 +683,20 @@ fn measure(
         measure_s = args.seconds,
         "first scan received: warming up, then measuring"
     );
-    let phases = [(start + warmup / 2, true), (start + warmup + Duration::from_secs_f64(args.seconds), false)];
-    for (until, check) in phases {
+    #[derive(PartialEq)]
+    enum Then {
+        CheckScheduling,
+        StartCpuClock,
+        StopCpuClock,
+    }
+    let phases = [
+        (start + warmup / 2, Then::CheckScheduling),
+        (start + warmup, Then::StartCpuClock),
+        (start + warmup + Duration::from_secs_f64(args.seconds), Then::StopCpuClock),
+    ];
+    let mut cpu_start = (monotonic_ns(), Vec::new());
+    let mut cpu = Vec::new();
+    for (until, then) in phases {
         match sub.collect(&ipc, &mut collector, until, &mut alive)? {
             CollectEnd::Done => {}
             CollectEnd::Stopped(why) => {
@@ -670,14 +708,19 @@ fn measure(
                 break;
             }
         }
-        if check {
-            processes = check_scheduling(launcher_pid, realtime, warnings);
+        match then {
+            Then::CheckScheduling => processes = check_scheduling(launcher_pid, realtime, warnings),
+            Then::StartCpuClock => cpu_start = (monotonic_ns(), system::cpu_snapshot(launcher_pid)),
+            Then::StopCpuClock => {
+                let now = monotonic_ns();
+                cpu = system::cpu_use(&cpu_start.1, &system::cpu_snapshot(launcher_pid), now - cpu_start.0);
+            }
         }
     }
     if let Some(me) = system::scheduling_of(std::process::id(), "tilt3d-bench") {
         processes.push(me);
     }
-    Ok((collector, ended_early, processes))
+    Ok((collector, ended_early, processes, cpu))
 }
 
 #[cfg(test)]
@@ -744,6 +787,8 @@ mod tests {
                     cpus: vec![1],
                     set_by: "process",
                 }],
+                cpu: vec![CpuUse { name: "tilt3d-scanner".into(), pid: 7, percent_of_one_core: 1.5 }],
+                group_cpu_percent_of_one_core: 1.5,
                 launcher_summary: None,
             },
             stages: c.stages(),

@@ -20,6 +20,54 @@ pub fn parse_stat(text: &str) -> Option<(String, u32)> {
     Some((comm, ppid))
 }
 
+/// User + system CPU time of a /proc/<pid>/stat line, in clock ticks
+/// (fields 14 and 15 of proc(5), counted after the `)` that ends `comm`).
+pub fn parse_cpu_ticks(text: &str) -> Option<u64> {
+    let close = text.rfind(')')?;
+    let mut rest = text.get(close + 1..)?.split_whitespace().skip(11);
+    let utime: u64 = rest.next()?.parse().ok()?;
+    let stime: u64 = rest.next()?.parse().ok()?;
+    Some(utime + stime)
+}
+
+/// CPU time `pid` has used so far (all its threads), ns.
+pub fn cpu_time_ns(pid: u32) -> Option<u64> {
+    let ticks = parse_cpu_ticks(&std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?)?;
+    // SAFETY: sysconf has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+    (hz > 0).then(|| ticks * 1_000_000_000 / hz as u64)
+}
+
+/// CPU use of one process over the measurement.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CpuUse {
+    pub name: String,
+    pub pid: u32,
+    /// CPU time over wall time, in % of one core.
+    pub percent_of_one_core: f64,
+}
+
+/// CPU times of the children of `parent` at one instant: (pid, name, ns).
+pub fn cpu_snapshot(parent: u32) -> Vec<(u32, String, u64)> {
+    children_of(parent).into_iter().filter_map(|(pid, name)| Some((pid, name.clone(), cpu_time_ns(pid)?))).collect()
+}
+
+/// Per-process CPU use between two snapshots `wall_ns` apart; a process
+/// not in both (restarted) is left out.
+pub fn cpu_use(before: &[(u32, String, u64)], after: &[(u32, String, u64)], wall_ns: u64) -> Vec<CpuUse> {
+    after
+        .iter()
+        .filter_map(|(pid, name, t1)| {
+            let (_, _, t0) = before.iter().find(|(p, n, _)| p == pid && n == name)?;
+            Some(CpuUse {
+                name: name.clone(),
+                pid: *pid,
+                percent_of_one_core: t1.saturating_sub(*t0) as f64 / wall_ns.max(1) as f64 * 100.0,
+            })
+        })
+        .collect()
+}
+
 /// The program name of a /proc/<pid>/cmdline (NUL-separated argv): the file
 /// name of argv[0]. `comm` is cut at 15 bytes ("tilt3d-turntabl"), this is not.
 pub fn program_name(cmdline: &[u8]) -> Option<String> {
@@ -249,6 +297,32 @@ mod tests {
         assert_eq!(parse_stat("77 (a) b (c)) R 5 77 77"), Some(("a) b (c)".into(), 5)));
         assert_eq!(parse_stat("garbage"), None);
         assert_eq!(parse_stat("1 (x) S notanumber"), None);
+    }
+
+    #[test]
+    fn cpu_ticks_are_fields_14_and_15() {
+        // proc(5): pid (comm) state ppid pgrp session tty tpgid flags minflt
+        // cminflt majflt cmajflt utime stime ...
+        let line = "42 (tilt3d (x) y) S 1 42 42 0 -1 4194560 100 0 0 0 250 17 0 0 20 0 4 0";
+        assert_eq!(parse_cpu_ticks(line), Some(267));
+        assert_eq!(parse_cpu_ticks("42 (short) S 1"), None);
+        let before = vec![(7, "tilt3d-mapper".to_string(), 1_000_000_000), (8, "tilt3d-pose".to_string(), 0)];
+        let after = vec![(7, "tilt3d-mapper".to_string(), 1_500_000_000), (9, "tilt3d-pose".to_string(), 10)];
+        let used = cpu_use(&before, &after, 10_000_000_000);
+        assert_eq!(used.len(), 1, "the restarted pose process is left out");
+        assert!((used[0].percent_of_one_core - 5.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn this_process_uses_cpu_time() {
+        let t0 = cpu_time_ns(std::process::id()).unwrap();
+        let mut x = 0u64;
+        let until = Instant::now() + Duration::from_millis(60);
+        while Instant::now() < until {
+            x = x.wrapping_mul(6364136223846793005).wrapping_add(1);
+        }
+        std::hint::black_box(x);
+        assert!(cpu_time_ns(std::process::id()).unwrap() > t0);
     }
 
     #[test]

@@ -46,7 +46,7 @@ use std::time::Duration;
 
 use serialport::{ClearBuffer, SerialPort, TTYPort};
 use tilt3d_config::{AcquisitionMode, ScannerConfig, ScannerUnit, Validate, Violations};
-use tilt3d_shared_types::ScanPacket;
+use tilt3d_shared_types::{LMS_REVOLUTION_NS, ScanPacket};
 
 use crate::clock::{monotonic_ns, scan_span_ns, sleep_until_ns, stamp_scan, transfer_time_ns};
 use crate::codec::{
@@ -54,6 +54,7 @@ use crate::codec::{
     ModeSwitchResult, Reply, Request, ScanGeometry, StatusByte, ValueUnit, config_offset, parse_telegram, response,
 };
 use crate::scan::{ScanError, ScanFormat, fill_scan_packet};
+use crate::schedule::QuerySchedule;
 use crate::stream::{DecoderEvent, Direction, RejectCause, StreamDecoder};
 
 /// Reply timeout of operating-mode switches (STB: 3 s, §2).
@@ -102,11 +103,14 @@ pub struct ScannerCounters {
     pub init_failures: u64,
     /// Bytes outside any telegram.
     pub noise_bytes: u64,
+    /// Query cycles that slipped: a reply ended after the next request was
+    /// due (the 40 ms deadline missed at the scanner).
+    pub cycle_slips: u64,
 }
 
 impl ScannerCounters {
-    /// Every counter with its heartbeat name (16 = `HEARTBEAT_COUNTERS`).
-    pub fn named(&self) -> [(&'static str, u64); 16] {
+    /// Every counter with its heartbeat name (at most `HEARTBEAT_COUNTERS`).
+    pub fn named(&self) -> [(&'static str, u64); 17] {
         [
             ("scans", self.scans),
             ("requests", self.requests),
@@ -124,6 +128,7 @@ impl ScannerCounters {
             ("inits", self.inits),
             ("init_failures", self.init_failures),
             ("noise_bytes", self.noise_bytes),
+            ("cycle_slips", self.cycle_slips),
         ]
     }
 }
@@ -243,7 +248,10 @@ pub struct Lms291Driver {
     seq: u64,
     next_attempt_ns: u64,
     backoff_ms: u32,
-    next_request_ns: u64,
+    /// The query cycle, phase-locked to the mirror (`schedule`).
+    schedule: QuerySchedule,
+    /// When the last request frame went out (its reply's `reply_wait_us`).
+    request_sent_ns: u64,
 }
 
 impl Lms291Driver {
@@ -263,6 +271,7 @@ impl Lms291Driver {
             ScannerUnit::Mm => ValueUnit::Mm,
         };
         let backoff_ms = cfg.reconnect_min_ms;
+        let schedule = query_schedule(&cfg, geometry, target_baud);
         Ok(Self {
             cfg,
             geometry,
@@ -284,7 +293,8 @@ impl Lms291Driver {
             seq: 0,
             next_attempt_ns: 0,
             backoff_ms,
-            next_request_ns: 0,
+            schedule,
+            request_sent_ns: 0,
         })
     }
 
@@ -356,6 +366,13 @@ impl Lms291Driver {
             session.baud.bits_per_second(),
             u64::from(self.cfg.response_latency_us) * 1000,
         );
+        if !session.streaming {
+            out.reply_wait_us = u32::try_from(self.reply_stamp_ns.saturating_sub(self.request_sent_ns) / 1000)
+                .unwrap_or(u32::MAX)
+                .max(1);
+            self.schedule.completed(out.last_beam_stamp_ns, monotonic_ns());
+            self.counters.cycle_slips = self.schedule.slips();
+        }
         self.seq += 1;
         out.seq = self.seq;
         out.publish_stamp_ns = 0;
@@ -434,7 +451,7 @@ impl Lms291Driver {
                 self.session = Some(s);
                 self.counters.inits += 1;
                 self.backoff_ms = self.cfg.reconnect_min_ms;
-                self.next_request_ns = monotonic_ns();
+                self.schedule = query_schedule(&self.cfg, s.format.geometry, s.baud);
                 tracing::info!(
                     device = %self.cfg.device.display(),
                     baud = s.baud.bits_per_second(),
@@ -647,17 +664,13 @@ impl Lms291Driver {
     // ------------------------------------------------------------ acquisition
 
     fn queried_scan(&mut self, session: Session) -> Result<(), DriverError> {
-        let cycle = u64::from(self.cfg.cycle_ms) * 1_000_000;
-        let now = monotonic_ns();
-        // Fixed rate; after a reply that overran the cycle, restart the
-        // cycle from now instead of bursting to catch up.
-        let planned = if self.next_request_ns > now {
-            sleep_until_ns(self.next_request_ns);
-            self.next_request_ns
-        } else {
-            now
-        };
-        self.next_request_ns = planned + cycle;
+        // Fixed rate, phase-locked to the mirror; after a reply that overran
+        // the cycle, the next request goes out at once (no burst to catch up).
+        let planned = self.schedule.request_at(monotonic_ns());
+        sleep_until_ns(planned);
+        // The cycle's grid is the plan, not the write: oversleeping must not
+        // stretch the 40 ms.
+        self.schedule.sent(planned);
         let g = session.format.geometry;
         // Worst case: a full scan period until the next scan completes, then its transfer.
         let b0_bytes = 2 * g.value_count() + 9;
@@ -708,6 +721,7 @@ impl Lms291Driver {
             self.rx_pos = 0;
             self.rx_len = 0;
             self.write(frame.as_bytes())?;
+            self.request_sent_ns = monotonic_ns();
             self.counters.requests += 1;
 
             // ACK phase.
@@ -865,6 +879,15 @@ impl Lms291Driver {
 
 /// A reply of another kind than the request's (`transact` matched the
 /// response code, so this only guards against decoder/codec disagreement).
+/// The query cycle of `cfg` against scans of `g`, which complete every
+/// `interlace` mirror revolutions (lms2xx-protocol.md §4.4) and reach the
+/// host after the response latency and their transfer at `baud`.
+fn query_schedule(cfg: &ScannerConfig, g: ScanGeometry, baud: Baud) -> QuerySchedule {
+    let b0_bytes = 2 * g.value_count() + 9;
+    let tail = u64::from(cfg.response_latency_us) * 1000 + transfer_time_ns(b0_bytes, baud.bits_per_second());
+    QuerySchedule::new(u64::from(cfg.cycle_ms) * 1_000_000, u64::from(g.interlace()) * LMS_REVOLUTION_NS, tail)
+}
+
 fn wrong_reply(r: &Reply<'_>) -> DriverError {
     DriverError::BadReply { command: r.command(), message: "reply of an unexpected kind".into() }
 }

@@ -119,7 +119,8 @@ pub fn fill_scan_packet(
     out.telegram_status = scan.status();
     out._reserved = 0;
     out.flagged_beams = summary.flagged;
-    out._reserved2 = [0; 6];
+    out._reserved2 = [0; 2];
+    out.reply_wait_us = 0;
     out._pad = [0; 2];
     Ok(summary)
 }
