@@ -45,22 +45,6 @@ fn run(name: &str) -> (Mapper, Vec<ScanReport>, tdtk::TdtkScan) {
     (m, reports, scan)
 }
 
-/// Horizontal floor height: the trimmed mean (±5 cm, iterated) of the floor
-/// candidates, seeded at the median height of those 1–2 m away (the floor
-/// the robot stands on). Returns (height, rms).
-fn floor_height(pts: &[[f64; 3]]) -> (f64, f64) {
-    let mut near: Vec<f64> = pts.iter().filter(|p| p[0].hypot(p[1]) <= 2.0 && p[2] < -0.25).map(|p| p[2]).collect();
-    near.sort_by(f64::total_cmp);
-    let mut c = near[near.len() / 2];
-    let mut rms = 0.0;
-    for _ in 0..30 {
-        let inl: Vec<f64> = pts.iter().map(|p| p[2]).filter(|z| (z - c).abs() <= 0.05).collect();
-        c = inl.iter().sum::<f64>() / inl.len() as f64;
-        rms = (inl.iter().map(|z| (z - c).powi(2)).sum::<f64>() / inl.len() as f64).sqrt();
-    }
-    (c, rms)
-}
-
 /// Floor candidates of 3DTK's own points (`scanNNN.3d`, converted to our
 /// frame): 1–6 m away horizontally, more than 10 cm below the tilt axis.
 fn raw_floor_candidates(name: &str) -> Vec<[f64; 3]> {
@@ -91,12 +75,15 @@ fn check_scan(name: &str, reference_cm: f64) {
             }
         }
     }
-    let (h, hrms) = floor_height(&floor);
-    let (raw_h, raw_rms) = floor_height(&raw_floor_candidates(&name.replace("_ranges_cm.txt", ".3d")));
+    let plane = tdtk::floor_plane(&floor).expect("a floor");
+    let (h, hrms, slope) = (plane.height_m, plane.rms_m, plane.slope_x.hypot(plane.slope_y));
+    let raw = tdtk::floor_plane(&raw_floor_candidates(&name.replace("_ranges_cm.txt", ".3d"))).expect("a floor");
+    let (raw_h, raw_rms) = (raw.height_m, raw.rms_m);
     eprintln!(
-        "{name}: floor {:.2} cm below the tilt axis (rms {:.2} cm, {} candidates); same fit on 3DTK's own points {:.2} cm (rms {:.2}); README reference {reference_cm}",
+        "{name}: floor plane {:.2} cm below the tilt axis (rms {:.2} cm, slope {:.1} cm/m, {} candidates); same fit on 3DTK's own points {:.2} cm (rms {:.2}); README reference {reference_cm}",
         h * 100.0,
         hrms * 100.0,
+        slope * 100.0,
         floor.len(),
         raw_h * 100.0,
         raw_rms * 100.0
@@ -105,12 +92,12 @@ fn check_scan(name: &str, reference_cm: f64) {
     // The pipeline (cm-rounded ranges → DAF → Eq. 1–2) reproduces the floor of
     // 3DTK's own xyz points.
     assert!((h - raw_h).abs() * 100.0 <= 1.0, "{name}: {} vs 3DTK's points {}", h * 100.0, raw_h * 100.0);
-    // README: "floor about 0.40 m below the tilt axis" (−40.74 / −41.29 cm,
-    // rms 2.1 / 1.7). This data's floor is not level in the scanner frame
-    // (slope ≈ −5 cm/m along x), so the figure depends on the fit; with this
-    // one both scans land within 1.2 cm and rms 2.7 cm (see the report).
-    assert!((h * 100.0 - reference_cm).abs() <= 1.5, "{name}: floor {} cm vs {reference_cm}", h * 100.0);
-    assert!(hrms * 100.0 <= 3.0, "{name}: rms {}", hrms * 100.0);
+    // data/README.md: −40.74 / −41.29 cm (rms 2.1 / 1.7) — issue 4: within
+    // 1 cm, rms ≤ 2.5 cm. The candidates below the axis hold a second
+    // level ~7 cm under the floor in scan000 (−0.50 vs −0.43 m peaks of
+    // its height histogram): the ±4 cm band keeps it out of the fit.
+    assert!((h * 100.0 - reference_cm).abs() <= 1.0, "{name}: floor {} cm vs {reference_cm}", h * 100.0);
+    assert!(hrms * 100.0 <= 2.5, "{name}: rms {}", hrms * 100.0);
 
     // The elevation grid agrees with 3DTK's own points cell by cell: on every
     // cell 1–6 m away whose points spread by ≤ 2 cm (one surface), the

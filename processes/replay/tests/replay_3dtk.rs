@@ -25,27 +25,6 @@ fn replay(name: &str, out: &Path) -> (ReplaySummary, MapExport, dataset::TdtkPos
     (s, read_map_export(out).unwrap(), pose)
 }
 
-/// The floor fit of the mapper's real-data test (processes/mapper/tests/
-/// real_3dtk.rs): candidates 1–6 m from the scanner horizontally and more
-/// than 10 cm below its tilt axis; the trimmed mean (±5 cm, iterated)
-/// seeded at the median height of those ≤ 2 m away and more than 25 cm
-/// below. `pts` in the scanner frame (tilt axis at the origin). Returns
-/// (height, rms, inlier count).
-fn floor_fit(pts: &[[f64; 3]]) -> (f64, f64, usize) {
-    let cand: Vec<&[f64; 3]> = pts.iter().filter(|p| (1.0..=6.0).contains(&p[0].hypot(p[1])) && p[2] < -0.1).collect();
-    let mut near: Vec<f64> = cand.iter().filter(|p| p[0].hypot(p[1]) <= 2.0 && p[2] < -0.25).map(|p| p[2]).collect();
-    near.sort_by(f64::total_cmp);
-    let mut c = near[near.len() / 2];
-    let (mut rms, mut n) = (0.0, 0);
-    for _ in 0..30 {
-        let inl: Vec<f64> = cand.iter().map(|p| p[2]).filter(|z| (z - c).abs() <= 0.05).collect();
-        c = inl.iter().sum::<f64>() / inl.len() as f64;
-        rms = (inl.iter().map(|z| (z - c).powi(2)).sum::<f64>() / inl.len() as f64).sqrt();
-        n = inl.len();
-    }
-    (c, rms, n)
-}
-
 /// Percentile `q` (0..1) of `v`.
 fn percentile(v: &[f64], q: f64) -> f64 {
     let mut v = v.to_vec();
@@ -107,7 +86,8 @@ fn floors_at_the_reference_height_and_one_floor_in_the_world() {
                 [q.x, q.y, q.z]
             })
             .collect();
-        let (h, rms, n) = floor_fit(&local);
+        let fit = dataset::floor_plane(&local).expect("a floor");
+        let (h, rms, n) = (fit.height_m, fit.rms_m, fit.points);
         let own: Vec<[f64; 3]> = std::fs::read_to_string(data(&format!("{name}.3d")))
             .unwrap()
             .lines()
@@ -116,7 +96,8 @@ fn floors_at_the_reference_height_and_one_floor_in_the_world() {
                 dataset::to_tilt3d_frame([v[0], v[1], v[2]]).map(|c| c / 100.0)
             })
             .collect();
-        let (own_h, own_rms, _) = floor_fit(&own);
+        let own_fit = dataset::floor_plane(&own).expect("a floor");
+        let (own_h, own_rms) = (own_fit.height_m, own_fit.rms_m);
         eprintln!(
             "{name}: floor {:.2} cm below the tilt axis (rms {:.2} cm, {n} accepted points); same fit on 3DTK's own \
              points {:.2} cm (rms {:.2}); README {reference_cm}",
@@ -125,13 +106,11 @@ fn floors_at_the_reference_height_and_one_floor_in_the_world() {
             own_h * 100.0,
             own_rms * 100.0
         );
-        // As the mapper's check of this data: within 1 cm of 3DTK's own
-        // points. The README's figure is not what this fit gives on 3DTK's
-        // own points (scan001: 1.5 cm off, see processes/mapper/tests/
-        // real_3dtk.rs): within 2 cm of it.
+        // As the mapper's check of this data (issue 4): within 1 cm of 3DTK's
+        // own points and of the README's reference, rms ≤ 2.5 cm.
         assert!((h - own_h).abs() <= 0.01, "{name}: {h} vs 3DTK's points {own_h}");
-        assert!((h * 100.0 - reference_cm).abs() <= 2.0, "{name}: floor {} cm vs {reference_cm}", h * 100.0);
-        assert!(rms * 100.0 <= 3.0, "{name}: rms {}", rms * 100.0);
+        assert!((h * 100.0 - reference_cm).abs() <= 1.0, "{name}: floor {} cm vs {reference_cm}", h * 100.0);
+        assert!(rms * 100.0 <= 2.5, "{name}: rms {}", rms * 100.0);
 
         // 2. The map in the world frame against 3DTK's own points in 3DTK's
         //    world: on every cell 1–6 m from the scanner whose points spread

@@ -309,6 +309,68 @@ impl TdtkScan {
     }
 }
 
+/// Points within ±2 height steps (4 cm, the flatness threshold of Eq. 13:
+/// closer than that is one surface) of the floor level belong to the floor.
+pub const FLOOR_BAND_M: f64 = 0.04;
+
+/// A fitted floor: z = `slope_x`·x + `slope_y`·y + `height_m`, scanner frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FloorPlane {
+    /// The plane's height under the tilt axis (x = y = 0), m.
+    pub height_m: f64,
+    pub slope_x: f64,
+    pub slope_y: f64,
+    /// RMS of the fitted points about the plane, m.
+    pub rms_m: f64,
+    pub points: usize,
+}
+
+/// The floor of a tilting scan as data/README.md measures its reference
+/// figures ("plane fit of points at 1–6 m horizontal range"). `pts` in the
+/// scanner frame (x forward, y left, z up; the tilt axis at the origin).
+///
+/// Candidates are the points 1–6 m away horizontally and more than 10 cm
+/// below the axis. The floor's level is their trimmed mean (±[`FLOOR_BAND_M`],
+/// iterated), seeded at the median height of those ≤ 2 m away and more than
+/// 25 cm below (the floor the robot stands on); the plane is the least-squares
+/// fit through the points of that band. `None` when there is no floor to fit.
+pub fn floor_plane(pts: &[[f64; 3]]) -> Option<FloorPlane> {
+    let cand: Vec<&[f64; 3]> =
+        pts.iter().filter(|p| (1.0..=6.0).contains(&p[0].hypot(p[1])) && p[2] < -0.1 && p[2].is_finite()).collect();
+    let mut near: Vec<f64> = cand.iter().filter(|p| p[0].hypot(p[1]) <= 2.0 && p[2] < -0.25).map(|p| p[2]).collect();
+    if near.is_empty() {
+        return None;
+    }
+    near.sort_by(f64::total_cmp);
+    let mut level = near[near.len() / 2];
+    for _ in 0..30 {
+        let (sum, n) = cand
+            .iter()
+            .filter(|p| (p[2] - level).abs() <= FLOOR_BAND_M)
+            .fold((0.0, 0usize), |(s, n), p| (s + p[2], n + 1));
+        if n == 0 {
+            return None;
+        }
+        level = sum / n as f64;
+    }
+    let band: Vec<&&[f64; 3]> = cand.iter().filter(|p| (p[2] - level).abs() <= FLOOR_BAND_M).collect();
+    let (mut ata, mut atz) = (nalgebra::Matrix3::<f64>::zeros(), nalgebra::Vector3::<f64>::zeros());
+    for p in &band {
+        let row = nalgebra::Vector3::new(p[0], p[1], 1.0);
+        ata += row * row.transpose();
+        atz += row * p[2];
+    }
+    let c = ata.lu().solve(&atz)?;
+    let sq: f64 = band.iter().map(|p| (p[2] - (c[0] * p[0] + c[1] * p[1] + c[2])).powi(2)).sum();
+    Some(FloorPlane {
+        height_m: c[2],
+        slope_x: c[0],
+        slope_y: c[1],
+        rms_m: (sq / band.len() as f64).sqrt(),
+        points: band.len(),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
