@@ -56,6 +56,33 @@ pub fn shared_data() -> PathBuf {
     workspace_root().parent().expect("parent").join("shared").join("data")
 }
 
+/// A launch file in `dir` for the bundled obstacle course shortened to
+/// `duration_s` scenario seconds (written beside it), the sim robot config,
+/// output under `dir/out`, with `extra` TOML appended (e.g. a `[viz]`
+/// section). The run directory is `dir/out/obstacle-course`.
+pub fn short_course_launch_plan(dir: &Path, duration_s: f64, extra: &str) -> PathBuf {
+    let root = workspace_root();
+    let text = std::fs::read_to_string(root.join("processes/sim/scenarios/obstacle-course.toml"))
+        .expect("the bundled obstacle course");
+    let short = text.replace("duration_s = 32.0", &format!("duration_s = {duration_s:.1}"));
+    assert_ne!(short, text, "the bundled scenario changed: fix short_course_launch_plan's edit");
+    let scenario = dir.join("short-course.toml");
+    std::fs::write(&scenario, short).expect("write the scenario");
+    let plan = dir.join("launch.toml");
+    std::fs::write(
+        &plan,
+        format!(
+            "scenario = {:?}\nrobot_config = {:?}\nout_dir = {:?}\nextra_time_s = 1.5\nstart_delay_s = 2.0\n\
+             status_period_ms = 500\n{extra}\n",
+            scenario.display().to_string(),
+            root.join("deploy/sim/robot-sim.toml").display().to_string(),
+            dir.join("out").display().to_string(),
+        ),
+    )
+    .expect("write the launch file");
+    plan
+}
+
 /// The directory of the binaries built in the same profile as this test.
 fn bin_dir() -> PathBuf {
     // <target>/<profile>/deps/<test-binary>

@@ -12,10 +12,10 @@ use std::time::{Duration, Instant};
 
 use serialport::SerialPort;
 use tilt3d_config::ScannerConfig;
+use tilt3d_scanner::clock::transfer_time_ns;
 use tilt3d_scanner::codec::{
     self, Baud, CONFIG_BLOCK_BYTES, ModeSwitchResult, Reply, ScanGeometry, ValueUnit, config_offset, parse_telegram,
 };
-use tilt3d_scanner::clock::transfer_time_ns;
 use tilt3d_scanner::schedule::QuerySchedule;
 use tilt3d_scanner::stream::{DecoderEvent, Direction, StreamDecoder};
 use tilt3d_scanner::{Lms291Driver, RunEvent, ScannerCounters, monotonic_ns};
@@ -129,7 +129,8 @@ fn init_at_9600_switches_to_500k_and_scans_flow_at_25_hz() {
     // lead + 13.33 ms + tail after their requests); a free-running cycle
     // drifts through every wait from 17.6 to 44.3 ms and slips whenever its
     // request lands just after a completion.
-    let requests: Vec<u64> = scans.iter().map(|p| p.request_stamp_ns().expect("query mode stamps its request")).collect();
+    let requests: Vec<u64> =
+        scans.iter().map(|p| p.request_stamp_ns().expect("query mode stamps its request")).collect();
     let mut periods: Vec<u64> = requests.windows(2).map(|w| w[1] - w[0]).collect();
     periods.sort_unstable();
     let median_period = periods[periods.len() / 2];
@@ -138,7 +139,8 @@ fn init_at_9600_switches_to_500k_and_scans_flow_at_25_hz() {
     let grid_ns = 2 * LMS_REVOLUTION_NS;
     let lead_ns = QuerySchedule::new(40_000_000, grid_ns, tail_ns).lead_ns();
     let phases_us = [(lead_ns + tail_ns) / 1000, (lead_ns + grid_ns / 2 + tail_ns) / 1000];
-    let in_phase = scans.iter().filter(|p| phases_us.iter().any(|&w| u64::from(p.reply_wait_us).abs_diff(w) < 1_000)).count();
+    let in_phase =
+        scans.iter().filter(|p| phases_us.iter().any(|&w| u64::from(p.reply_wait_us).abs_diff(w) < 1_000)).count();
     let in_phase_share = in_phase as f64 / scans.len() as f64;
     // Idle: > 80 %; a drifting cycle: ~10 % (2 ms windows in a 27 ms
     // spread). The margin is for a machine loaded by parallel builds.

@@ -66,6 +66,10 @@ pub fn launch_toml(scenario: &Path, robot_config: &Path, out_dir: &Path) -> Stri
     t.insert("extra_time_s".into(), toml::Value::Float(1.0));
     t.insert("isolate_ipc".into(), toml::Value::Boolean(false));
     t.insert("status_period_ms".into(), toml::Value::Integer(1000));
+    // The measured group is the robot's: no live view or recording beside it.
+    let mut viz = toml::Table::new();
+    viz.insert("enabled".into(), toml::Value::Boolean(false));
+    t.insert("viz".into(), toml::Value::Table(viz));
     format!("# Written by tilt3d-bench latency.\n{}", toml::to_string(&t).unwrap_or_default())
 }
 

@@ -70,15 +70,28 @@ pub struct GridConfig {
     pub min_height_m: f64,
     pub max_height_m: f64,
     /// A cell's height is a running mean of consistent observations; an
-    /// observation farther than this from the estimate replaces it (the
-    /// scene changed: an object arrived or left), metres. Default = the
-    /// flatness threshold, so a change that would itself be an obstacle-grade
-    /// step is taken at once, and floor re-observed after a moving obstacle
-    /// left frees the cell on the next scan.
+    /// observation farther than this above the estimate replaces it (an
+    /// object arrived), metres. One farther below it only replaces it on
+    /// free-space evidence (the `free_space_*` keys): a low point alone may
+    /// be a wall's base. Default = the flatness threshold, so a change that
+    /// would itself be an obstacle-grade step is taken at once.
     pub replace_threshold_m: f64,
     /// Cap of the running mean's observation count (older observations decay
     /// with weight 1/cap per new one).
     pub max_averaged_observations: u32,
+    /// Free-space evidence (system.md §5, §9): a lower observation only
+    /// replaces a cell's height once a beam's ray has passed through the
+    /// cell's column below that height. The last `free_space_margin_m` of a
+    /// ray (along it) proves nothing: range noise (3 σ_static = 3 cm,
+    /// system.md §1) can put the end point behind the surface it hit, metres.
+    pub free_space_margin_m: f64,
+    /// How many cells before that margin each ray checks (one per cell of
+    /// horizontal travel); 0 disables free-space evidence, so no height is
+    /// ever lowered. Bounds the per-scan cost: beams × this many lookups.
+    pub free_space_cells: u32,
+    /// A ray passing this far below a cell's height proves the height stale,
+    /// metres (the Eq. 4–5 height error budget, |Δz| ≤ 2.2 cm).
+    pub free_space_tolerance_m: f64,
 }
 
 impl Default for GridConfig {
@@ -92,6 +105,9 @@ impl Default for GridConfig {
             max_height_m: 3.0,
             replace_threshold_m: 0.04,
             max_averaged_observations: 8,
+            free_space_margin_m: 0.04,
+            free_space_cells: 3,
+            free_space_tolerance_m: 0.02,
         }
     }
 }
@@ -110,6 +126,9 @@ impl Validate for GridConfig {
         v.range("max_height_m", self.max_height_m, 0.0, 100.0);
         v.range("replace_threshold_m", self.replace_threshold_m, 0.001, 10.0);
         v.range("max_averaged_observations", f64::from(self.max_averaged_observations), 1.0, 255.0);
+        v.range("free_space_margin_m", self.free_space_margin_m, 0.0, 1.0);
+        v.range("free_space_cells", f64::from(self.free_space_cells), 0.0, 16.0);
+        v.range("free_space_tolerance_m", self.free_space_tolerance_m, 0.0, 1.0);
     }
 }
 
@@ -305,6 +324,18 @@ mod tests {
         GridConfig { replace_threshold_m: 0.0, max_averaged_observations: 0, ..GridConfig::default() }.validate(&mut v);
         let err = v.into_result("t").unwrap_err().to_string();
         assert!(err.contains("replace_threshold_m") && err.contains("max_averaged_observations"), "{err}");
+        let mut v = Violations::default();
+        GridConfig {
+            free_space_margin_m: -0.1,
+            free_space_cells: 17,
+            free_space_tolerance_m: f64::NAN,
+            ..GridConfig::default()
+        }
+        .validate(&mut v);
+        let err = v.into_result("t").unwrap_err().to_string();
+        for key in ["free_space_margin_m", "free_space_cells", "free_space_tolerance_m"] {
+            assert!(err.contains(key), "{key}: {err}");
+        }
         let mut v = Violations::default();
         MapperConfig { degraded_near_radius_m: 0.1, ..MapperConfig::default() }.validate(&mut v);
         assert!(!v.is_empty());

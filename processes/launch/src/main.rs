@@ -9,9 +9,11 @@ use tilt3d_launch::plan::LaunchPlan;
 /// Starts the simulator (virtual LMS291, turntable and base on
 /// pseudo-terminals) and the four robot processes (scanner, turntable, pose,
 /// mapper) over iceoryx2, restarts any process that dies, prints a live
-/// status line, and at the end of the scenario or on Ctrl-C stops the group
-/// and writes the map export, map.png and summary.json into
-/// <out_dir>/<scenario>/.
+/// status line, serves the live Foxglove view (tilt3d-viz, default
+/// ws://127.0.0.1:8765) and records the run, and at the end of the scenario
+/// or on Ctrl-C stops the group and writes the map export, map.png, run.mcap
+/// and summary.json into <out_dir>/<scenario>/. The launch file's [viz]
+/// section turns the view and the recording off.
 #[derive(Parser, Debug)]
 #[command(version, about, long_about = None)]
 struct Cli {
@@ -43,6 +45,9 @@ fn main() -> Result<()> {
     eprintln!("\nrun directory: {}", summary.run_dir);
     if let Some(png) = &summary.map_png {
         eprintln!("map picture:   {png}");
+    }
+    if let Some(mcap) = &summary.recording {
+        eprintln!("recording:     {mcap} (open in Foxglove)");
     }
     Ok(())
 }

@@ -23,6 +23,28 @@ impl Default for RestartPolicy {
     }
 }
 
+/// The live view and recording of a run (`tilt3d-viz`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VizLaunch {
+    /// Start `tilt3d-viz` with the group.
+    pub enabled: bool,
+    /// Record the run into `<out_dir>/<scenario>/run.mcap`.
+    pub record: bool,
+    /// Serve the live Foxglove WebSocket view. If the address is taken (say,
+    /// by another run), the run goes on recording without it (logged).
+    pub server: bool,
+    /// `host:port` of the live view; port 0 = any free port (tests that run
+    /// several groups at once).
+    pub bind: String,
+}
+
+impl Default for VizLaunch {
+    fn default() -> Self {
+        Self { enabled: true, record: true, server: true, bind: "127.0.0.1:8765".to_string() }
+    }
+}
+
 /// The launch file as written.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -53,6 +75,8 @@ pub struct LaunchFile {
     /// `turntable`, `pose`, `mapper`), e.g. `mapper = ["--inject-delay-ms", "25"]`.
     #[serde(default)]
     pub extra_args: std::collections::BTreeMap<String, Vec<String>>,
+    #[serde(default)]
+    pub viz: VizLaunch,
 }
 
 fn default_extra_time() -> f64 {
@@ -109,6 +133,7 @@ pub struct LaunchPlan {
     pub status_period_ms: u64,
     pub restart: RestartPolicy,
     pub extra_args: std::collections::BTreeMap<String, Vec<String>>,
+    pub viz: VizLaunch,
 }
 
 impl LaunchPlan {
@@ -130,13 +155,23 @@ impl LaunchPlan {
             v.positive("healthy_after_s", file.restart.healthy_after_s);
         });
         for name in file.extra_args.keys() {
-            if !["sim", "scanner", "turntable", "pose", "mapper"].contains(&name.as_str()) {
+            if !["sim", "scanner", "turntable", "pose", "mapper", "viz"].contains(&name.as_str()) {
                 v.push(
                     &format!("extra_args.{name}"),
-                    "is not a process of the group (sim, scanner, turntable, pose, mapper)",
+                    "is not a process of the group (sim, scanner, turntable, pose, mapper, viz)",
                 );
             }
         }
+        v.section("viz", |v| {
+            if file.viz.enabled && !file.viz.record && !file.viz.server {
+                v.push("enabled", "viz with record = false and server = false has nothing to do");
+            }
+            let port_ok =
+                file.viz.bind.rsplit_once(':').is_some_and(|(h, p)| !h.is_empty() && p.parse::<u16>().is_ok());
+            if !port_ok {
+                v.push("bind", format!("{:?} is not host:port", file.viz.bind));
+            }
+        });
         if !v.is_empty() {
             let msg = match v.into_result("") {
                 Err(tilt3d_config::ConfigError::Invalid { violations, .. }) => violations,
@@ -204,6 +239,7 @@ impl LaunchPlan {
             status_period_ms: file.status_period_ms,
             restart: file.restart,
             extra_args: file.extra_args,
+            viz: file.viz,
         };
         plan.bind_to_run_dir(file.isolate_ipc);
         Ok(plan)
@@ -231,6 +267,11 @@ impl LaunchPlan {
     /// The device directory the simulator creates its links in.
     pub fn device_dir(&self) -> PathBuf {
         self.run_dir.join("dev")
+    }
+
+    /// Where `tilt3d-viz` records the run.
+    pub fn recording_path(&self) -> PathBuf {
+        self.run_dir.join("run.mcap")
     }
 
     /// Where the generated robot configuration is written for the processes.
@@ -317,6 +358,32 @@ mod tests {
         );
         let err = LaunchPlan::load(&lf, None, None).unwrap_err().to_string();
         assert!(err.contains("extra_args.maper"), "{err}");
+    }
+
+    #[test]
+    fn viz_records_by_default_and_bad_viz_settings_are_named() {
+        let d = tempfile::tempdir().unwrap();
+        write(d.path(), "world.toml", "name = \"w1\"\nduration_s = 3.5\n");
+        write(d.path(), "robot.toml", "");
+        let head = "scenario = \"world.toml\"\nrobot_config = \"robot.toml\"\nout_dir = \"out\"\n";
+        let plan = LaunchPlan::load(&write(d.path(), "a.toml", head), None, None).unwrap();
+        assert!(plan.viz.enabled && plan.viz.record && plan.viz.server, "{:?}", plan.viz);
+        assert_eq!(plan.viz.bind, "127.0.0.1:8765");
+        assert_eq!(plan.recording_path(), plan.run_dir.join("run.mcap"));
+        let off = LaunchPlan::load(&write(d.path(), "b.toml", &format!("{head}[viz]\nenabled = false\n")), None, None);
+        assert!(!off.unwrap().viz.enabled);
+        let err = LaunchPlan::load(&write(d.path(), "c.toml", &format!("{head}[viz]\nbind = \"8765\"\n")), None, None)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("viz.bind"), "{err}");
+        let err = LaunchPlan::load(
+            &write(d.path(), "e.toml", &format!("{head}[viz]\nrecord = false\nserver = false\n")),
+            None,
+            None,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("viz.enabled"), "{err}");
     }
 
     #[test]

@@ -18,8 +18,9 @@ use crate::supervisor::{ProcessSpec, Supervisor, SupervisorEvent};
 pub const ROBOT_PROCESSES: [&str; 4] = ["turntable", "pose", "scanner", "mapper"];
 
 /// Stop order: the data producers first, so the mapper has everything when
-/// it flushes its last scan and writes the export; the simulator last.
-const STOP_ORDER: [&str; 5] = ["scanner", "turntable", "pose", "mapper", "sim"];
+/// it flushes its last scan and writes the export; then the recorder, which
+/// has the mapper's last tile by then; the simulator last.
+const STOP_ORDER: [&str; 6] = ["scanner", "turntable", "pose", "mapper", "viz", "sim"];
 
 /// Where the workspace binaries are: beside this executable.
 pub fn sibling_binary(name: &str) -> PathBuf {
@@ -44,6 +45,8 @@ pub struct RunSummary {
     pub verdicts_received: u64,
     pub map_export: String,
     pub map_png: Option<String>,
+    /// The run's MCAP recording (`tilt3d-viz`), when one was made.
+    pub recording: Option<String>,
     /// The mapper's own end-of-run statistics (latency percentiles, counts).
     pub mapper_stats: Option<serde_json::Value>,
 }
@@ -90,6 +93,8 @@ pub fn run(plan: &LaunchPlan) -> Result<RunSummary> {
     // A new run's pose starts at the scenario's start, not where the last
     // run's dead reckoning ended (restarts within this run resume from it).
     let _ = std::fs::remove_file(&plan.robot.pose.state_path);
+    // No stale recording from an earlier run survives this one.
+    let _ = std::fs::remove_file(plan.recording_path());
     std::fs::create_dir_all(plan.device_dir()).with_context(|| format!("creating {}", plan.device_dir().display()))?;
     std::fs::create_dir_all(plan.run_dir.join("logs"))?;
     std::fs::create_dir_all(&plan.robot.ipc.root_path)?;
@@ -127,6 +132,29 @@ pub fn run(plan: &LaunchPlan) -> Result<RunSummary> {
         restart: false,
     }));
     wait_for_links(&links, Duration::from_secs(10), &mut sup)?;
+
+    // The observer first: it subscribes before the producers start, so the
+    // recording begins with the run. Never restarted: a restart would
+    // truncate the recording it made so far.
+    if plan.viz.enabled {
+        let mut args: Vec<OsString> = vec!["--config".into(), cfg_path.clone().into()];
+        if plan.viz.record {
+            args.push("--record".into());
+            args.push(plan.recording_path().into());
+        }
+        if plan.viz.server {
+            args.extend(["--bind".into(), plan.viz.bind.clone().into(), "--server-optional".into()]);
+        } else {
+            args.push("--no-server".into());
+        }
+        args.extend(extra("viz"));
+        report(&sup.add(ProcessSpec {
+            name: "viz".into(),
+            program: sibling_binary("tilt3d-viz"),
+            args,
+            restart: false,
+        }));
+    }
 
     for name in ROBOT_PROCESSES {
         let mut args: Vec<OsString> = vec!["--config".into(), cfg_path.clone().into()];
@@ -239,6 +267,7 @@ pub fn run(plan: &LaunchPlan) -> Result<RunSummary> {
         verdicts_received: status.verdicts_seen(),
         map_export: export.display().to_string(),
         map_png: rendered.then(|| png.display().to_string()),
+        recording: plan.recording_path().exists().then(|| plan.recording_path().display().to_string()),
         mapper_stats,
     };
     let summary_path = plan.run_dir.join("summary.json");

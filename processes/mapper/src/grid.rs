@@ -26,10 +26,30 @@
 //! keeps the top). Across scans the cell height is a running mean of
 //! consistent observations (count capped at `max_averaged_observations`,
 //! so it keeps tracking); an observation more than `replace_threshold_m`
-//! from the estimate *replaces* it: the scene changed. That is how a moving
-//! obstacle that left a cell stops occupying it: the floor seen there again
-//! on the next scan replaces the obstacle's height, the gradient drops and
-//! Eq. 14 resets the obstacle memory to 0 in the same scan.
+//! *above* the estimate replaces it at once (something now stands there).
+//!
+//! **Lowering needs free-space evidence.** A point more than
+//! `replace_threshold_m` *below* the estimate is no proof that the top is
+//! gone: the base of a wall and the floor right at it land in the wall's
+//! cell, and a nodding or moving scan line hits one face at every height in
+//! turn, so "the newest observation wins" would leave a wall cell at
+//! whatever height the line crossed last and Eq. 14 would forget it. Such a
+//! point is kept aside as the cell's *pending* lower height (the highest
+//! one since the estimate was set; on a raise the old estimate) and the
+//! estimate is only lowered to it when a beam's ray passes through the
+//! cell's column more than `free_space_tolerance_m` below the estimate and
+//! ends beyond the cell: nothing that tall stands there any more. Each ray
+//! is sampled at `free_space_cells` points one cell apart along it, before
+//! its last `free_space_margin_m` (range noise can put a point behind the surface it
+//! hit, so the end of a ray proves nothing) — a bounded cost per beam, and
+//! only rays ending within reach of a pending height are walked at all
+//! (per-chunk masks of 16 × 16 blocks, [`HOT_EPOCH_SCANS`]). That
+//! is how a moving obstacle that left a cell stops occupying it: the floor
+//! seen there is pending, the rays that reach the floor beyond it cross the
+//! cell low, the floor height replaces the obstacle's, the gradient drops
+//! and Eq. 14 resets the obstacle memory to 0 in that scan. A wall's cells
+//! are never crossed below their top (the wall stops every ray that would),
+//! so they keep the top of the face seen.
 //!
 //! **Which cells a scan recomputes.** Cells whose height changed (touched),
 //! their median window, the Gaussian window of every changed median (the
@@ -168,6 +188,9 @@ pub(crate) struct Chunk {
     /// Running cell height, metres; NaN = never observed.
     pub(crate) est: Box<[f32]>,
     pub(crate) n_obs: Box<[u8]>,
+    /// The lower height waiting for free-space evidence (NaN = none), see
+    /// the module doc.
+    pub(crate) pending: Box<[f32]>,
     /// The height this cell last fed its median windows with (NaN = never).
     pub(crate) seeded: Box<[f32]>,
     /// Median of the known heights around the cell as last fed into the
@@ -188,6 +211,11 @@ pub(crate) struct Chunk {
     /// front strip read it instead of recomputing it per cell and call.
     pub(crate) grad: Box<[f32]>,
     flags: Box<[u8]>,
+    /// The chunk's 16 × 16 blocks (bit = block row · 16 + block column, 4 × 4
+    /// cells each at the default 64-cell side) with a pending height within
+    /// reach of a ray's free-space samples, set in this epoch ([0]) and the
+    /// last one ([1]); see [`HOT_EPOCH_SCANS`].
+    hot: [[u64; 4]; 2],
     slot: Box<[u16]>,
 }
 
@@ -201,6 +229,7 @@ impl Chunk {
             cn,
             est: vec![f32::NAN; cells].into_boxed_slice(),
             n_obs: vec![0; cells].into_boxed_slice(),
+            pending: vec![f32::NAN; cells].into_boxed_slice(),
             seeded: vec![f32::NAN; cells].into_boxed_slice(),
             median: vec![f32::NAN; cells].into_boxed_slice(),
             num: vec![0.0; cells].into_boxed_slice(),
@@ -210,6 +239,7 @@ impl Chunk {
             obstacle: vec![-1; cells].into_boxed_slice(),
             grad: vec![if zero_blind { 0.0 } else { f32::NAN }; cells].into_boxed_slice(),
             flags: vec![0; cells].into_boxed_slice(),
+            hot: [[0; 4]; 2],
             slot: vec![0; cells].into_boxed_slice(),
         }
     }
@@ -319,8 +349,16 @@ pub struct GridScanStats {
     pub touched_cells: u32,
     /// Cells whose height estimate changed.
     pub changed_cells: u32,
-    /// Cells replaced by a change observation (scene changed).
+    /// Cells replaced by a change observation (scene changed): raised by a
+    /// higher one, or lowered on free-space evidence.
     pub replaced_cells: u32,
+    /// Lower observations kept pending for want of free-space evidence.
+    pub lowering_deferred: u32,
+    /// Cells lowered to their pending height on free-space evidence.
+    pub lowered_on_free_space: u32,
+    /// Beams whose ray was sampled for free-space evidence (they ended near
+    /// a pending height).
+    pub rays_sampled: u32,
     pub medians_changed: u32,
     /// Cells whose smoothed height was recomputed (and obstacle memory updated).
     pub smoothed_cells: u32,
@@ -364,6 +402,9 @@ pub struct ElevationGrid {
     index: HashMap<(i32, i32), u32, BuildHasherDefault<ChunkHasher>>,
     cache: [Cell<CacheEntry>; CACHE_SLOTS],
     touched: Vec<Touched>,
+    /// Cells a ray of this scan crossed well below their height (free-space
+    /// evidence), with the ray's height there, metres.
+    crossed: Vec<(CellAt, f32)>,
     seeds: Vec<CellAt>,
     /// Touched cells whose change was below ε: still observed (Eq. 14).
     observed: Vec<CellAt>,
@@ -377,7 +418,18 @@ pub struct ElevationGrid {
     backlog: Vec<(i32, i32)>,
     backlog_head: usize,
     backlog_len: usize,
+    /// Scans begun (the epochs of the chunks' `hot` masks).
+    scans_begun: u64,
+    /// Cells around a pending height whose rays' samples may reach it.
+    hot_radius_cells: i32,
 }
+
+/// A ray's free-space samples are only taken near cells that have a pending
+/// height (module doc), found through the chunks' `hot` block masks; a mask
+/// bit lives for one to two epochs of this many scans after the last lower
+/// point or raise that set it (2.6–5.1 s at 25 Hz), which bounds how stale
+/// masks can make the tracing cost grow.
+pub const HOT_EPOCH_SCANS: u64 = 64;
 
 impl ElevationGrid {
     /// An empty grid. The per-scan work lists are allocated here for the
@@ -392,7 +444,9 @@ impl ElevationGrid {
         let side = grid.chunk_cells.next_power_of_two().max(8) as i32;
         let kernel = GaussianKernel::new(smoothing);
         let rm = smoothing.median_radius_cells as usize;
-        let seeds_cap = max_points_per_scan + BACKLOG_PER_SCAN;
+        // Touched cells, as many lowered on free-space evidence (capped so),
+        // and the backlog's share.
+        let seeds_cap = 2 * max_points_per_scan + BACKLOG_PER_SCAN;
         let median_cap = seeds_cap * (2 * rm + 1) * (2 * rm + 1);
         let smooth_cap = median_cap * (kernel.side() * kernel.side()) as usize;
         // The union of windows is far smaller than this bound in practice; cap
@@ -413,6 +467,7 @@ impl ElevationGrid {
             index: HashMap::default(),
             cache: std::array::from_fn(|_| Cell::new(CacheEntry { cm: 0, cn: 0, idx: 0 })),
             touched: Vec::with_capacity(max_points_per_scan),
+            crossed: Vec::with_capacity(max_points_per_scan * grid.free_space_cells as usize),
             seeds: Vec::with_capacity(seeds_cap),
             observed: Vec::with_capacity(max_points_per_scan),
             median_dirty: Vec::with_capacity(median_cap),
@@ -422,6 +477,13 @@ impl ElevationGrid {
             backlog: Vec::with_capacity(BACKLOG_CAPACITY),
             backlog_head: 0,
             backlog_len: 0,
+            scans_begun: 0,
+            // The last sample lies margin + (cells − 1) · cell_m back along
+            // the ray, at most that far horizontally: this many cells.
+            hot_radius_cells: ((grid.free_space_margin_m
+                + f64::from(grid.free_space_cells.saturating_sub(1)) * grid.cell_m)
+                / grid.cell_m)
+                .ceil() as i32,
         }
     }
 
@@ -446,7 +508,7 @@ impl ElevationGrid {
     /// Bytes held by chunk cell arrays (memory grows with the explored area).
     pub fn chunk_bytes(&self) -> usize {
         let cells = (self.side * self.side) as usize;
-        self.chunks.len() * cells * (4 + 1 + 4 + 4 + 8 + 8 + 2 + 4 + 1 + 4 + 1 + 2)
+        self.chunks.len() * cells * (4 + 1 + 4 + 4 + 4 + 8 + 8 + 2 + 4 + 1 + 4 + 1 + 2)
     }
 
     pub(crate) fn inv_cell_m(&self) -> f64 {
@@ -601,6 +663,41 @@ impl ElevationGrid {
     pub fn begin_scan(&mut self) {
         debug_assert!(self.touched.is_empty());
         self.touched.clear();
+        self.crossed.clear();
+        self.scans_begun += 1;
+        if self.scans_begun.is_multiple_of(HOT_EPOCH_SCANS) {
+            for c in &mut self.chunks {
+                c.hot = [[0; 4], c.hot[0]];
+            }
+        }
+    }
+
+    /// log₂ of a `hot` block's side in cells: 16 blocks per chunk side.
+    #[inline]
+    fn hot_block_shift(&self) -> u32 {
+        self.shift.saturating_sub(4)
+    }
+
+    /// Marks the `hot` blocks within [`Self::hot_radius_cells`] of cell
+    /// (m, n) in every existing chunk they fall in.
+    fn mark_hot(&mut self, m: i32, n: i32) {
+        let r = self.hot_radius_cells;
+        let block_shift = self.hot_block_shift();
+        for cm in (m - r) >> self.shift..=(m + r) >> self.shift {
+            for cn in (n - r) >> self.shift..=(n + r) >> self.shift {
+                let Some(ci) = self.chunk_index(cm, cn) else { continue };
+                let (bm, bn) = (cm << self.shift, cn << self.shift);
+                let (a0, a1) = ((m - r - bm).max(0) >> block_shift, (m + r - bm).min(self.side - 1) >> block_shift);
+                let (b0, b1) = ((n - r - bn).max(0) >> block_shift, (n + r - bn).min(self.side - 1) >> block_shift);
+                let c = &mut self.chunks[ci];
+                for a in a0..=a1 {
+                    for b in b0..=b1 {
+                        let bit = (a * 16 + b) as usize;
+                        c.hot[0][bit >> 6] |= 1u64 << (bit & 63);
+                    }
+                }
+            }
+        }
     }
 
     /// Adds one world point (metres) to the current scan. `false` (and no
@@ -611,6 +708,11 @@ impl ElevationGrid {
 
     /// [`Self::add_point`] returning the point's Eq. 8 cell when it was added.
     pub fn add_point_cell(&mut self, x_m: f64, y_m: f64, z_m: f64, stats: &mut GridScanStats) -> Option<(i32, i32)> {
+        self.add_point_at(x_m, y_m, z_m, stats).map(|at| (at.m, at.n))
+    }
+
+    #[inline(always)]
+    fn add_point_at(&mut self, x_m: f64, y_m: f64, z_m: f64, stats: &mut GridScanStats) -> Option<CellAt> {
         if !(z_m >= self.grid.min_height_m && z_m <= self.grid.max_height_m) {
             return None;
         }
@@ -633,7 +735,81 @@ impl ElevationGrid {
             t.min = t.min.min(z);
             t.max = t.max.max(z);
         }
-        Some((m, n))
+        Some(CellAt { m, n, ci: ci as u32, l: l as u32 })
+    }
+
+    /// [`Self::add_point_cell`] for a beam's end point `point_m` at
+    /// `range_m` from the scanner centre along the unit vector `dir` (world
+    /// frame, metres), plus the free-space evidence of its ray (module doc):
+    /// walking back from the end point, past the last `free_space_margin_m`,
+    /// `free_space_cells` samples one cell apart along the ray. A sampled
+    /// cell (other than the end point's) whose height stands more than
+    /// `free_space_tolerance_m` above the ray there is noted, and
+    /// [`Self::end_scan`] lowers it to its pending height.
+    #[inline]
+    pub fn add_beam_cell(
+        &mut self,
+        point_m: [f64; 3],
+        dir: [f64; 3],
+        range_m: f64,
+        stats: &mut GridScanStats,
+    ) -> Option<(i32, i32)> {
+        let end = self.add_point_at(point_m[0], point_m[1], point_m[2], stats)?;
+        let k = self.grid.free_space_cells;
+        let (side, mask) = (self.side, self.mask);
+        let (em, en) = (end.m & mask, end.n & mask);
+        // Nothing pending within reach of the samples: nothing to lower.
+        let block_shift = self.hot_block_shift();
+        let bit = (((em >> block_shift) << 4) | (en >> block_shift)) as usize;
+        let hot = &self.chunks[end.ci as usize].hot;
+        let is_hot = ((hot[0][bit >> 6] | hot[1][bit >> 6]) >> (bit & 63)) & 1 != 0;
+        // A near-vertical ray (within ~6° of it) crosses no column but its own.
+        if k == 0 || !is_hot || dir[0] * dir[0] + dir[1] * dir[1] <= 0.01 {
+            return Some((end.m, end.n));
+        }
+        stats.rays_sampled += 1;
+        // In cell units, so a sample's cell is a floor (no exactness needed
+        // at a boundary: either cell is one the ray touched).
+        let inv = self.inv_cell_m;
+        let (gx, gy) = (dir[0] * inv, dir[1] * inv);
+        let (qx, qy) = (point_m[0] * inv, point_m[1] * inv);
+        let step = self.grid.cell_m;
+        let tol = self.grid.free_space_tolerance_m as f32;
+        let floor = |q: f64| {
+            let t = q as i32;
+            if f64::from(t) > q { t - 1 } else { t }
+        };
+        let mut s = self.grid.free_space_margin_m;
+        let mut last = (end.m, end.n);
+        for _ in 0..k {
+            if s >= range_m {
+                break;
+            }
+            let (a, b) = (floor(qx - gx * s), floor(qy - gy * s));
+            let z = (point_m[2] - dir[2] * s) as f32;
+            s += step;
+            // The end point's own cell proves nothing (module doc); a cell
+            // sampled twice counts once.
+            if (a, b) == last || (a == end.m && b == end.n) {
+                continue;
+            }
+            last = (a, b);
+            // Usually inside the end point's chunk: no lookup.
+            let (la, lb) = (em + (a - end.m), en + (b - end.n));
+            let (ci, l) = if la >= 0 && la < side && lb >= 0 && lb < side {
+                (end.ci as usize, (la * side + lb) as usize)
+            } else {
+                match self.locate(a, b) {
+                    Some(v) => v,
+                    None => continue,
+                }
+            };
+            // NaN (unknown) compares false: nothing to lower.
+            if self.chunks[ci].est[l] - tol > z && self.crossed.len() < self.crossed.capacity() {
+                self.crossed.push((CellAt { m: a, n: b, ci: ci as u32, l: l as u32 }, z));
+            }
+        }
+        Some((end.m, end.n))
     }
 
     /// The cells that received points in the last scan.
@@ -651,8 +827,6 @@ impl ElevationGrid {
         self.observed.clear();
         let replace = self.grid.replace_threshold_m as f32;
         let cap = self.grid.max_averaged_observations.clamp(1, 255) as u8;
-        let cell = self.grid.cell_m;
-        let eps = self.smoothing.propagate_epsilon_m as f32;
         stats.touched_cells = self.touched.len() as u32;
         for k in 0..self.touched.len() {
             let t = self.touched[k];
@@ -661,12 +835,24 @@ impl ElevationGrid {
             c.flags[l] &= !TOUCHED;
             let obs = if t.max - t.min > replace { t.max } else { (t.sum / f64::from(t.count)) as f32 };
             let old = c.est[l];
-            if old.is_nan() || (obs - old).abs() > replace {
+            let mut now_pending = false;
+            if old.is_nan() || obs - old > replace {
+                // First sight, or something now stands higher: taken at once;
+                // the old height is what free-space evidence may go back to.
                 if !old.is_nan() {
                     stats.replaced_cells += 1;
+                    now_pending = true;
                 }
+                c.pending[l] = old;
                 c.est[l] = obs;
                 c.n_obs[l] = 1;
+            } else if old - obs > replace {
+                // Lower: no proof the top is gone (module doc); keep the
+                // highest such height for free-space evidence to apply.
+                stats.lowering_deferred += 1;
+                let p = c.pending[l];
+                c.pending[l] = if p.is_nan() { obs } else { p.max(obs) };
+                now_pending = true;
             } else {
                 let n = c.n_obs[l].saturating_add(1).min(cap);
                 c.n_obs[l] = n;
@@ -675,40 +861,41 @@ impl ElevationGrid {
             if c.est[l].to_bits() != old.to_bits() {
                 stats.changed_cells += 1;
             }
-            // Below ε the change is not propagated (SmoothingConfig::propagate_epsilon_m);
-            // `seeded` keeps the value the medians around last saw. The cell
-            // was still observed: its obstacle memory is updated (Eq. 14).
-            let fed = c.seeded[l];
-            if !fed.is_nan() && (c.est[l] - fed).abs() < eps.max(f32::MIN_POSITIVE) {
-                self.observed.push(t.at);
-                continue;
+            if now_pending {
+                // From the next scan on, rays ending near it sample it.
+                self.mark_hot(t.at.m, t.at.n);
             }
-            c.seeded[l] = c.est[l];
-            let defer = near.is_some_and(|f| {
-                let (x, y) = ((f64::from(t.at.m) + 0.5) * cell, (f64::from(t.at.n) + 0.5) * cell);
-                (x - f.x_m).hypot(y - f.y_m) > f.radius_m
-            });
-            if defer {
-                stats.deferred_cells += 1;
-                if c.flags[l] & IN_BACKLOG == 0 {
-                    if self.backlog_len < BACKLOG_CAPACITY {
-                        c.flags[l] |= IN_BACKLOG;
-                        let i = (self.backlog_head + self.backlog_len) % BACKLOG_CAPACITY;
-                        if i == self.backlog.len() {
-                            self.backlog.push((t.at.m, t.at.n));
-                        } else {
-                            self.backlog[i] = (t.at.m, t.at.n);
-                        }
-                        self.backlog_len += 1;
-                    } else {
-                        stats.backlog_overflow += 1;
-                    }
-                }
-            } else {
-                self.seeds.push(t.at);
-            }
+            self.feed(t.at, near, stats);
         }
         self.touched.clear();
+        // Free-space evidence of this scan's rays: lower to the pending
+        // height when the ray passed above it.
+        for k in 0..self.crossed.len() {
+            let (at, ray_z) = self.crossed[k];
+            let c = &mut self.chunks[at.ci as usize];
+            let l = at.l as usize;
+            let (old, p) = (c.est[l], c.pending[l]);
+            if p > ray_z {
+                // The ray passed below the pending height as well: that one
+                // is gone too; wait for the next lower point.
+                c.pending[l] = f32::NAN;
+                continue;
+            }
+            if p.is_nan() || old - p <= replace {
+                continue;
+            }
+            if self.seeds.len() + BACKLOG_PER_SCAN >= self.seeds.capacity() {
+                break; // the rest stay pending: their rays cross them again
+            }
+            c.est[l] = p;
+            c.n_obs[l] = 1;
+            c.pending[l] = f32::NAN;
+            stats.replaced_cells += 1;
+            stats.lowered_on_free_space += 1;
+            stats.changed_cells += 1;
+            self.feed(at, near, stats);
+        }
+        self.crossed.clear();
         if near.is_none() {
             let mut done = 0;
             while done < BACKLOG_PER_SCAN && self.backlog_len > 0 {
@@ -725,6 +912,51 @@ impl ElevationGrid {
             stats.backlog_done = done as u32;
         }
         self.propagate_seeds(stats);
+    }
+
+    /// Queues an observed cell for propagation: a seed (or, in degraded mode
+    /// far from the robot, the backlog) when its height moved by ε or more,
+    /// else an observation for Eq. 14 only.
+    #[inline(always)]
+    fn feed(&mut self, at: CellAt, near: Option<NearFilter>, stats: &mut GridScanStats) {
+        let eps = self.smoothing.propagate_epsilon_m as f32;
+        let cell = self.grid.cell_m;
+        let (ci, l) = (at.ci as usize, at.l as usize);
+        let c = &mut self.chunks[ci];
+        // Below ε the change is not propagated (SmoothingConfig::propagate_epsilon_m);
+        // `seeded` keeps the value the medians around last saw. The cell
+        // was still observed: its obstacle memory is updated (Eq. 14).
+        let fed = c.seeded[l];
+        if !fed.is_nan() && (c.est[l] - fed).abs() < eps.max(f32::MIN_POSITIVE) {
+            self.observed.push(at);
+            return;
+        }
+        c.seeded[l] = c.est[l];
+        let defer = near.is_some_and(|f| {
+            let (x, y) = ((f64::from(at.m) + 0.5) * cell, (f64::from(at.n) + 0.5) * cell);
+            (x - f.x_m).hypot(y - f.y_m) > f.radius_m
+        });
+        if defer {
+            stats.deferred_cells += 1;
+            if c.flags[l] & IN_BACKLOG == 0 {
+                if self.backlog_len < BACKLOG_CAPACITY {
+                    c.flags[l] |= IN_BACKLOG;
+                    let i = (self.backlog_head + self.backlog_len) % BACKLOG_CAPACITY;
+                    if i == self.backlog.len() {
+                        self.backlog.push((at.m, at.n));
+                    } else {
+                        self.backlog[i] = (at.m, at.n);
+                    }
+                    self.backlog_len += 1;
+                } else {
+                    stats.backlog_overflow += 1;
+                }
+            }
+        } else {
+            // Within capacity: touched cells ≤ max points, lowered ones are
+            // capped at as many in `end_scan`, then the backlog's share.
+            self.seeds.push(at);
+        }
     }
 
     /// Median → Gaussian sums → smoothed height → gradient → obstacle memory
@@ -1512,25 +1744,107 @@ mod tests {
         }
     }
 
-    #[test]
-    fn floor_reobserved_after_an_obstacle_left_frees_the_cells() {
-        let mut g = grid();
-        floor_patch(&mut g, 10, |_, _| 0.0);
-        // A 20 cm object appears on 4 × 4 cells...
+    /// One scan of beams from the scanner centre `origin` to `pts`.
+    fn beams(g: &mut ElevationGrid, origin: [f64; 3], pts: &[(f64, f64, f64)]) -> GridScanStats {
+        let mut st = GridScanStats::default();
+        g.begin_scan();
+        for &(x, y, z) in pts {
+            let d = [x - origin[0], y - origin[1], z - origin[2]];
+            let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            g.add_beam_cell([x, y, z], [d[0] / r, d[1] / r, d[2] / r], r, &mut st);
+        }
+        g.end_scan(None, &mut st);
+        st
+    }
+
+    /// The 20 cm object of 4 × 4 cells at cells (0..4, 0..4) on a floor.
+    fn object_on_floor(g: &mut ElevationGrid) -> Vec<(f64, f64, f64)> {
+        floor_patch(g, 10, |_, _| 0.0);
         let obj: Vec<_> = (0..4)
             .flat_map(|m| (0..4).map(move |n| ((f64::from(m) + 0.5) * 0.03, (f64::from(n) + 0.5) * 0.03, 0.2)))
             .collect();
-        scan(&mut g, &obj);
+        scan(g, &obj);
         assert!(g.obstacle(0, 0) >= 1 && g.obstacle(-1, 0) >= 1);
-        // ...and leaves: the floor seen again replaces it in one scan.
-        let floor: Vec<_> = obj.iter().map(|&(x, y, _)| (x, y, 0.0)).collect();
-        let st = scan(&mut g, &floor);
-        assert_eq!(st.replaced_cells, 16);
+        obj
+    }
+
+    #[test]
+    fn floor_seen_through_after_an_obstacle_left_frees_the_cells() {
+        let mut g = grid();
+        object_on_floor(&mut g);
+        // The object leaves: a scanner 0.6 m up, 1 m before it, sees the floor
+        // in its cells and beyond them, so its rays cross the cells low.
+        let floor: Vec<_> = (0..20)
+            .flat_map(|k| (0..8).map(move |n| (0.005 + f64::from(k) * 0.015, (f64::from(n) + 0.5) * 0.015, 0.0)))
+            .collect();
+        let st = beams(&mut g, [-1.0, 0.06, 0.6], &floor);
+        assert_eq!(st.lowered_on_free_space, 16, "{st:?}");
         for m in -2..6 {
             for n in -2..6 {
                 assert_eq!(g.obstacle(m, n), 0, "cell {m},{n}");
+                assert!(g.raw_m(m, n).unwrap().abs() < 0.01, "cell {m},{n}: {:?}", g.raw_m(m, n));
             }
         }
+    }
+
+    #[test]
+    fn a_lower_point_without_free_space_evidence_does_not_lower_a_cell() {
+        // A wall's base and the floor right at it land in the wall's cell:
+        // points alone, and rays that end in the cell, keep its top.
+        let mut g = grid();
+        object_on_floor(&mut g);
+        let base: Vec<_> = (0..4).map(|n| (0.015, (f64::from(n) + 0.5) * 0.03, 0.02)).collect();
+        let st = scan(&mut g, &base);
+        assert_eq!((st.lowering_deferred, st.replaced_cells), (4, 0), "{st:?}");
+        // Rays ending in the cell (the wall's face at its base) prove nothing either.
+        let st = beams(&mut g, [-1.0, 0.06, 0.6], &base);
+        assert_eq!((st.lowering_deferred, st.lowered_on_free_space), (4, 0), "{st:?}");
+        for n in 0..4 {
+            assert!((g.raw_m(0, n).unwrap() - 0.2).abs() < 1e-6, "cell 0,{n}");
+            assert!(g.obstacle(-1, n) >= 1, "the object's edge is still an obstacle");
+        }
+    }
+
+    #[test]
+    fn a_ray_over_the_top_or_a_higher_point_is_no_free_space_evidence() {
+        let mut g = grid();
+        object_on_floor(&mut g);
+        let base: Vec<_> = (0..4).map(|n| (0.015, (f64::from(n) + 0.5) * 0.03, 0.0)).collect();
+        scan(&mut g, &base);
+        // Rays passing above the 20 cm top to points beyond: no evidence.
+        let far: Vec<_> = (0..4).map(|n| (0.4, (f64::from(n) + 0.5) * 0.03, 0.0)).collect();
+        let st = beams(&mut g, [-1.0, 0.06, 0.35], &far);
+        assert_eq!(st.lowered_on_free_space, 0, "{st:?}");
+        assert!((g.raw_m(0, 0).unwrap() - 0.2).abs() < 1e-6);
+        // A higher point is taken at once (something now stands there).
+        let st = scan(&mut g, &[(0.015, 0.015, 0.5)]);
+        assert_eq!(st.replaced_cells, 1);
+        assert!((g.raw_m(0, 0).unwrap() - 0.5).abs() < 1e-6);
+        // A ray crossing it at ~31 cm (ending on something 28 cm high just
+        // beyond) sends it back to the 20 cm it stood at before the raise.
+        let st = beams(&mut g, [-1.0, 0.015, 0.6], &[(0.1, 0.015, 0.28)]);
+        assert_eq!(st.lowered_on_free_space, 1, "{st:?}");
+        assert!((g.raw_m(0, 0).unwrap() - 0.2).abs() < 1e-6, "{:?}", g.raw_m(0, 0));
+        // Raised again; a ray crossing at 2 cm contradicts the 20 cm too: no
+        // lowering, and the floor seen next (with a ray crossing low) wins.
+        scan(&mut g, &[(0.015, 0.015, 0.5)]);
+        let st = beams(&mut g, [-1.0, 0.015, 0.6], &[(0.05, 0.015, 0.0)]);
+        assert_eq!(st.lowered_on_free_space, 0, "{st:?}");
+        assert!((g.raw_m(0, 0).unwrap() - 0.5).abs() < 1e-6);
+        let st = beams(&mut g, [-1.0, 0.015, 0.6], &[(0.015, 0.015, 0.0), (0.05, 0.015, 0.0)]);
+        assert_eq!(st.lowered_on_free_space, 1, "{st:?}");
+        assert!(g.raw_m(0, 0).unwrap().abs() < 1e-6, "{:?}", g.raw_m(0, 0));
+    }
+
+    #[test]
+    fn free_space_cells_zero_never_lowers() {
+        let cfg = GridConfig { free_space_cells: 0, ..GridConfig::default() };
+        let mut g = ElevationGrid::new(&cfg, &SmoothingConfig::default(), &FlatnessConfig::default(), 401);
+        object_on_floor(&mut g);
+        let floor: Vec<_> = (0..20).map(|k| (0.005 + f64::from(k) * 0.015, 0.015, 0.0)).collect();
+        let st = beams(&mut g, [-1.0, 0.015, 0.6], &floor);
+        assert_eq!(st.lowered_on_free_space, 0);
+        assert!((g.raw_m(0, 0).unwrap() - 0.2).abs() < 1e-6);
     }
 
     #[test]

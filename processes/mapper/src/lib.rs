@@ -13,7 +13,8 @@
 //! [`error_budget`] (Eq. 4–5), [`history`] (state at each beam's time),
 //! [`daf`] (Eq. 9–11), [`grid`] (Eq. 8), [`smoothing`] (Eq. 12),
 //! [`flatness`] (Eq. 13–14), [`pipeline`], then [`export`] and [`npy`]
-//! (interfaces.md), [`checkpoint`] and [`datasets`].
+//! (interfaces.md), [`checkpoint`] and [`datasets`]; [`state_gate`] is the
+//! rule feeding the samples that makes a run replayable exactly.
 
 pub mod checkpoint;
 pub mod daf;
@@ -27,6 +28,7 @@ pub mod history;
 pub mod npy;
 pub mod pipeline;
 pub mod smoothing;
+pub mod state_gate;
 
 pub use checkpoint::CheckpointError;
 pub use export::{BeamLog, MapExport, MapMeta, read_map_export, write_map_export};

@@ -558,9 +558,12 @@ impl Mapper {
         };
         let rho_m = f64::from(rho_cm) / 100.0;
         let (sl, cl) = (self.sin_lambda[j], self.cos_lambda[j]);
-        // Eq. 1 then Eq. 2 and 6: u_w = T_w · T_r · (ρ cos λ, ρ sin λ, 0).
-        let p = rot * Vector3::new(rho_m * cl, rho_m * sl, 0.0) + trans;
-        let Some((m, n)) = self.grid.add_point_cell(p.x, p.y, p.z, stats) else {
+        // Eq. 1 then Eq. 2 and 6: u_w = T_w · T_r · (ρ cos λ, ρ sin λ, 0),
+        // as the beam's unit direction times ρ: the grid walks the ray back
+        // for free-space evidence (grid.rs module doc).
+        let dir = rot * Vector3::new(cl, sl, 0.0);
+        let p = dir * rho_m + trans;
+        let Some((m, n)) = self.grid.add_beam_cell([p.x, p.y, p.z], [dir.x, dir.y, dir.z], rho_m, stats) else {
             self.report.counts.outside_band += 1;
             return BeamDecision::Unused;
         };
@@ -616,6 +619,12 @@ impl Mapper {
     /// The newest pose pushed, as a planar pose.
     pub fn latest_pose(&self) -> Option<PlanarPose> {
         self.poses.newest().map(|p| PlanarPose { x_m: p.x_m, y_m: p.y_m, heading_deg: p.heading_deg })
+    }
+
+    /// The robot's planar pose at `t_ns` by the history rules
+    /// ([`crate::history`]: interpolated, never extrapolated), if known.
+    pub fn pose_at(&self, t_ns: u64) -> Option<PlanarPose> {
+        self.poses.at(t_ns).ok().map(|p| PlanarPose { x_m: p.x_m, y_m: p.y_m, heading_deg: p.heading_deg })
     }
 
     /// The front-strip verdict at the newest pose (state `Unknown` with no

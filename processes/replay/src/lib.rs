@@ -6,7 +6,10 @@
 //!   the world by `scanNNN.frames` or `scanNNN.pose`); the tilt slices are
 //!   the DAF's scan index i, the beams its j;
 //! - [`carmen`]: a 2-D CARMEN log (FLASER lines, gzip or plain), mapped as
-//!   a horizontal scan plane at the scanner's height at each logged pose.
+//!   a horizontal scan plane at the scanner's height at each logged pose;
+//! - [`mcap`]: a tilt3d MCAP recording of the live group (raw scans, poses,
+//!   turntable states), re-run deterministically and compared with the
+//!   map tiles the live mapper published.
 //!
 //! Both write into one output directory (interfaces.md):
 //! - the map export `elevation.npy`, `obstacle.npy`, `meta.json` (world
@@ -31,6 +34,7 @@ use tilt3d_mapper::{BeamDecision, BeamLog, Mapper, MapperCounters, MapperError, 
 use tilt3d_shared_types::{PoseStamped, ScanPacket, TurntableState};
 
 pub mod carmen;
+pub mod mcap;
 pub mod ply;
 pub mod tdtk;
 
@@ -45,6 +49,8 @@ pub enum ReplayError {
     Mapper(#[from] MapperError),
     #[error(transparent)]
     Render(#[from] tilt3d_render::RenderError),
+    #[error(transparent)]
+    Viz(#[from] tilt3d_viz::VizError),
     #[error("{path}: {source}")]
     Io { path: PathBuf, source: std::io::Error },
     #[error("{origin}: {message}")]
@@ -129,7 +135,7 @@ pub(crate) fn drive(
             message: format!("the mapper reported scan seq {} that was never fed", report.seq),
         })?;
         after(mapper, &report, step);
-        recorder.record(&report, step)
+        recorder.record(&report, Some(step))
     };
     for (k, step) in steps.iter().enumerate() {
         let push_err = |what: &str, e: tilt3d_mapper::PushError| ReplayError::Input {
@@ -186,14 +192,18 @@ impl Recorder {
         self.path.extend([x_m as f32, y_m as f32, heading_deg as f32]);
     }
 
-    fn record(&mut self, r: &ScanReport, step: &Step) -> Result<(), ReplayError> {
+    /// Keeps a report's beams; the DAF-rejected points need the scan's
+    /// `step` (without it only the accepted points go to the PLY).
+    pub(crate) fn record(&mut self, r: &ScanReport, step: Option<&Step>) -> Result<(), ReplayError> {
         self.beams.push(r)?;
         for j in 0..r.value_count {
             let d = r.decisions[j];
             if d == BeamDecision::Used as u8 {
                 self.ply.push(ply::PlyPoint { xyz_m: r.points_world_m[j], decision: d });
                 self.accepted += 1;
-            } else if d == BeamDecision::DafRejected as u8 {
+            } else if d == BeamDecision::DafRejected as u8
+                && let Some(step) = step
+            {
                 // The point the map would have used: same range, same beam
                 // angle, same transform; only within the map's range and
                 // height band (the checks the mapper makes after the DAF).

@@ -1,6 +1,8 @@
-//! `tilt3d-replay`: a real scanner log through the DAF and the mapping core.
+//! `tilt3d-replay`: a recording of the live group, or a real scanner log,
+//! through the DAF and the mapping core.
 //!
 //! ```text
+//! tilt3d-replay FILE.mcap [--out DIR] [--config robot.toml]
 //! tilt3d-replay --3dtk PATH/scanNNN --out DIR [--config robot.toml]
 //! tilt3d-replay --carmen FILE.log.gz --out DIR [--config robot.toml] [--scanner-height-m H]
 //! ```
@@ -11,10 +13,17 @@ use anyhow::Context;
 use clap::Parser;
 use tilt3d_config::RobotConfig;
 use tilt3d_replay::carmen::CarmenOptions;
+use tilt3d_replay::mcap::McapOptions;
 use tilt3d_replay::tdtk::TdtkOptions;
 use tilt3d_replay::{Progress, ReplaySummary};
 
-/// Replay a real scanner log through the tilt3d DAF and mapping core.
+/// Replay a tilt3d MCAP recording, or a real scanner log, through the tilt3d
+/// DAF and mapping core.
+///
+/// A recording is re-run deterministically with its recorded configuration
+/// (or --config) and compared with the map tiles the live mapper published
+/// (replay.json: matches_recording, differing cells); DIR also gets
+/// replay.mcap (the replay's tiles and verdicts on the raw channels).
 ///
 /// Writes into DIR: the map export (elevation.npy, obstacle.npy, meta.json;
 /// world frame x forward, y left, z up), the per-beam decisions
@@ -23,8 +32,18 @@ use tilt3d_replay::{Progress, ReplaySummary};
 /// rejected) and replay.json (what was run, with which imposed settings).
 #[derive(Debug, Parser)]
 #[command(name = "tilt3d-replay", version)]
-#[command(group(clap::ArgGroup::new("log").required(true).args(["tdtk", "carmen"])))]
+#[command(group(clap::ArgGroup::new("log").required(true).args(["recording", "mcap", "tdtk", "carmen"])))]
 struct Args {
+    /// A tilt3d MCAP recording (`tilt3d-viz --record`), replayed with the
+    /// recorded configuration unless --config is given.
+    #[arg(value_name = "FILE.mcap")]
+    recording: Option<PathBuf>,
+    /// The same as the positional FILE.mcap.
+    #[arg(long, value_name = "FILE.mcap")]
+    mcap: Option<PathBuf>,
+    /// Do not write replay.mcap (recordings only).
+    #[arg(long)]
+    no_mcap: bool,
     /// A 3DTK nodding-LMS scan: PATH/scanNNN (reads scanNNN_ranges_cm.txt and
     /// the last line of scanNNN.frames, else scanNNN.pose). The mount is set
     /// to the scanner on the tilt axis (d0 = d1 = d2 = 0).
@@ -36,10 +55,12 @@ struct Args {
     /// crossed as judged.
     #[arg(long, value_name = "FILE")]
     carmen: Option<PathBuf>,
-    /// Output directory (created if missing).
+    /// Output directory (created if missing); for a recording the default
+    /// is FILE.replay/ beside it.
     #[arg(long, value_name = "DIR")]
-    out: PathBuf,
-    /// Robot configuration (TOML); default: the built-in defaults.
+    out: Option<PathBuf>,
+    /// Robot configuration (TOML); default: the recording's, else the
+    /// built-in defaults.
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
     /// 3DTK: top of the map's height band, metres of world z (z = 0 is the
@@ -85,10 +106,34 @@ fn main() -> anyhow::Result<()> {
         bar.set_position(p.scans_done as u64);
     };
     let started = std::time::Instant::now();
-    let summary: ReplaySummary = if let Some(base) = &args.tdtk {
+    let recording = args.recording.as_ref().or(args.mcap.as_ref());
+    let out = match (&args.out, recording) {
+        (Some(o), _) => o.clone(),
+        (None, Some(r)) => r.with_extension("replay"),
+        (None, None) => anyhow::bail!("--out DIR is required for --3dtk and --carmen"),
+    };
+    let summary: ReplaySummary = if let Some(file) = recording {
+        bar.set_prefix("MCAP");
+        let opts = McapOptions { config: args.config.is_some().then(|| cfg.clone()), no_mcap: args.no_mcap };
+        let (summary, report) = tilt3d_replay::mcap::replay_mcap(file, &out, &opts, &mut progress)
+            .with_context(|| format!("replaying {}", file.display()))?;
+        let c = &report.comparison;
+        tracing::info!(
+            matches_recording = report.matches_recording(),
+            tiles_compared = c.tiles_compared,
+            differing_cells = c.differing_cells,
+            verdicts_differing = c.verdicts_differing,
+            scans_per_s = report.scans_fed as f64 / report.wall_s.max(1e-9),
+            "comparison with the recorded map"
+        );
+        for why in &report.not_exact_because {
+            tracing::warn!("exact reproduction not expected: {why}");
+        }
+        summary
+    } else if let Some(base) = &args.tdtk {
         bar.set_prefix("3DTK");
         let opts = TdtkOptions { max_height_m: args.max_height_m };
-        tilt3d_replay::tdtk::replay_3dtk(base, &args.out, &cfg, &opts, &mut progress)
+        tilt3d_replay::tdtk::replay_3dtk(base, &out, &cfg, &opts, &mut progress)
             .with_context(|| format!("replaying {}", base.display()))?
     } else {
         let log = args.carmen.as_ref().expect("clap requires one log");
@@ -98,7 +143,7 @@ fn main() -> anyhow::Result<()> {
             scan_period_s: args.scan_period_s,
             max_scans: args.max_scans,
         };
-        tilt3d_replay::carmen::replay_carmen(log, &args.out, &cfg, &opts, &mut progress)
+        tilt3d_replay::carmen::replay_carmen(log, &out, &cfg, &opts, &mut progress)
             .with_context(|| format!("replaying {}", log.display()))?
     };
     bar.finish_and_clear();

@@ -853,7 +853,26 @@ impl Lms291Driver {
             let partial = self.decoder.has_partial();
             let wait = if partial { (deadline_ns - now).min(gap) } else { deadline_ns - now };
             let Some(port) = self.port.as_mut() else { return Err(DriverError::Io("port closed".into())) };
-            let _ = port.set_timeout(Duration::from_nanos(wait));
+            // Wait with poll(2) first: serialport's own timed read builds an
+            // `io::Error` with a message (an allocation) each time it times
+            // out, and waiting out a timeout is routine here (hot path: no
+            // allocation per scan).
+            match wait_readable(port, wait) {
+                Ok(true) => {}
+                Ok(false) => {
+                    if partial && wait == gap {
+                        // The telegram stopped arriving: it was cut short.
+                        if let Some(c) = self.decoder.abort_partial() {
+                            self.counters.short_telegrams = self.decoder.stats().truncated;
+                            return Ok(Ev::Rejected(c));
+                        }
+                    }
+                    continue;
+                }
+                // Hang-up or error: the read below reports it.
+                Err(()) => {}
+            }
+            let _ = port.set_timeout(Duration::from_millis(1));
             match port.read(&mut self.rx) {
                 Ok(0) => return Err(DriverError::Io("end of file on the serial port".into())),
                 Ok(n) => {
@@ -877,8 +896,6 @@ impl Lms291Driver {
     }
 }
 
-/// A reply of another kind than the request's (`transact` matched the
-/// response code, so this only guards against decoder/codec disagreement).
 /// The query cycle of `cfg` against scans of `g`, which complete every
 /// `interlace` mirror revolutions (lms2xx-protocol.md §4.4) and reach the
 /// host after the response latency and their transfer at `baud`.
@@ -888,8 +905,30 @@ fn query_schedule(cfg: &ScannerConfig, g: ScanGeometry, baud: Baud) -> QuerySche
     QuerySchedule::new(u64::from(cfg.cycle_ms) * 1_000_000, u64::from(g.interlace()) * LMS_REVOLUTION_NS, tail)
 }
 
+/// A reply of another kind than the request's (`transact` matched the
+/// response code, so this only guards against decoder/codec disagreement).
 fn wrong_reply(r: &Reply<'_>) -> DriverError {
     DriverError::BadReply { command: r.command(), message: "reply of an unexpected kind".into() }
+}
+
+/// Whether `port` has bytes to read within `wait_ns`: `Ok(false)` on a
+/// timeout (or a signal), `Err(())` on a hang-up or error, which the next
+/// read reports with its cause.
+fn wait_readable(port: &TTYPort, wait_ns: u64) -> Result<bool, ()> {
+    use nix::poll::{PollFd, PollFlags, ppoll};
+    use std::os::fd::BorrowedFd;
+    // SAFETY: the fd belongs to `port`, which outlives this call.
+    let fd = unsafe { BorrowedFd::borrow_raw(port.as_raw_fd()) };
+    let mut fds = [PollFd::new(fd, PollFlags::POLLIN)];
+    let timeout = nix::sys::time::TimeSpec::from_duration(Duration::from_nanos(wait_ns));
+    match ppoll(&mut fds, Some(timeout), None) {
+        Ok(0) | Err(nix::errno::Errno::EINTR) => Ok(false),
+        Ok(_) => match fds[0].revents() {
+            Some(r) if r.contains(PollFlags::POLLIN) => Ok(true),
+            _ => Err(()),
+        },
+        Err(_) => Err(()),
+    }
 }
 
 /// Whether the port is a Unix98 pty slave (character major 136–143).

@@ -14,10 +14,20 @@
 //! - semantic errors name the dotted key (`turntable[1].pitch_deg`) and, when
 //!   the key is written in the file, its line.
 //!
-//! Extensions (new optional keys, allowed by interfaces.md): `reflectivity`
-//! on every shape (the contract shows it on `[[box]]`), and
-//! `[scanner] beam_jitter_deg`, the 1-σ scan-to-scan jitter of the beam
-//! direction (see [`ScannerSpec::beam_jitter_deg`]).
+//! **Project extensions** (interfaces.md allows new optional keys; the
+//! contract itself is fixed). Both are optional; a file written to the
+//! contract alone parses and runs as before:
+//! - `reflectivity` (0..1) on `[[cylinder]]`, `[[wall]]` and
+//!   `[[pedestrian]]`. The contract has it on `[[box]]` only, optional, shown
+//!   as 0.5; every shape defaults to that same 0.5, so a contract file's
+//!   shapes all echo alike.
+//! - `[scanner] beam_jitter_deg`, the 1-σ scan-to-scan jitter of each beam's
+//!   direction, default 0.1° (see [`ScannerSpec::beam_jitter_deg`]). The
+//!   contract's `mixed_pixels = true` ("edge mixing within the 0.19 deg
+//!   band") is realised with it: with 0 a stationary scene puts a beam inside
+//!   the band only where an edge happens to fall (3 mixed pixels in the 10 s
+//!   of `mixed-pixel-edge`), so the default keeps the contract's scenarios
+//!   meaningful; `beam_jitter_deg = 0.0` gives exactly repeatable beams.
 
 use std::path::{Path, PathBuf};
 
@@ -670,6 +680,25 @@ mod tests {
         assert_eq!(s.program().len(), 1);
         assert_eq!(s.scanner.value_count(), 361);
         assert_eq!(s.scanner.interlace(), 2);
+    }
+
+    #[test]
+    fn extension_keys_are_optional_with_the_documented_defaults() {
+        // Shapes written to the contract alone (no `reflectivity` but on the
+        // box, no `beam_jitter_deg`) parse, and echo like the contract's box.
+        let text = "name = \"x\"\nduration_s = 2.0\n[[box]]\ncenter = [2.0, 0.3]\nsize = [0.3, 0.3, 0.1]\n\
+                    [[cylinder]]\ncenter = [3.0, -0.5]\nradius_m = 0.055\nheight_m = 0.4\n\
+                    [[wall]]\nfrom = [5.0, -2.0]\nto = [5.0, 2.0]\nheight_m = 1.0\nthickness_m = 0.1\n\
+                    [[pedestrian]]\npath = [[6.0, -3.0], [6.0, 3.0]]\nspeed_mps = 1.0\nradius_m = 0.25\nheight_m = 1.7\n";
+        let s = Scenario::from_toml_str(text, "t").unwrap();
+        assert_eq!(s.boxes[0].reflectivity, 0.5);
+        assert_eq!(s.cylinders[0].reflectivity, 0.5);
+        assert_eq!(s.walls[0].reflectivity, 0.5);
+        assert_eq!(s.pedestrians[0].reflectivity, 0.5);
+        assert_eq!(s.scanner.beam_jitter_deg, 0.1);
+        let s =
+            Scenario::from_toml_str("name = \"x\"\nduration_s = 2.0\n[scanner]\nbeam_jitter_deg = 0.0\n", "t").unwrap();
+        assert_eq!(s.scanner.beam_jitter_deg, 0.0);
     }
 
     #[test]

@@ -65,69 +65,136 @@ fn experiment_2_rotating_table_removes_pulse_noise() {
     assert!(m.all_required_objects_marked, "{:?}", m.objects);
 }
 
-/// Cells along a wall's centre line, sampled every cell, from `from` to `to`
-/// without `trim_m` at either end: whether an obstacle cell lies within
-/// `reach` cells across the line, and how many obstacle cells lie in the
-/// band from `reach + 1` to `reach + 8` cells on the robot's side.
-fn wall_profile(
+/// The obstacle cells of the map near one wall, as seen from the robot: the
+/// cell centres within `band_m` of the wall's centre line, between `trim_m`
+/// from either end of the visible part `from`–`to`, as (along, across)
+/// coordinates in metres (across > 0 away from the robot at the origin).
+fn wall_obstacle_cells(
     e: &tilt3d_mapper::MapExport,
     from: [f64; 2],
     to: [f64; 2],
     trim_m: f64,
-    reach: i64,
-) -> (usize, usize, usize) {
+    band_m: f64,
+) -> Vec<(f64, f64)> {
     let c = e.meta.cell_m;
     let (dx, dy) = (to[0] - from[0], to[1] - from[1]);
     let len = dx.hypot(dy);
     let (ux, uy) = (dx / len, dy / len);
-    let (nx, ny) = (-uy, ux);
-    let obstacle = |x: f64, y: f64| {
-        let (m, n) = ((x / c).floor() as i64 - e.meta.m0, (y / c).floor() as i64 - e.meta.n0);
-        if m < 0 || n < 0 || m as usize >= e.rows || n as usize >= e.cols {
-            return false;
-        }
-        e.obstacle[m as usize * e.cols + n as usize] >= 1
-    };
-    let (mut samples, mut hits, mut stray) = (0, 0, 0);
-    let mut s = trim_m;
-    while s <= len - trim_m {
-        let (px, py) = (from[0] + ux * s, from[1] + uy * s);
-        samples += 1;
-        if (-reach..=reach).any(|k| obstacle(px + nx * c * k as f64, py + ny * c * k as f64)) {
-            hits += 1;
-        }
-        for k in reach + 1..=reach + 8 {
-            // Both sides: the robot's side is open floor, the far side is shadow (unknown).
-            stray += usize::from(obstacle(px + nx * c * k as f64, py + ny * c * k as f64));
-            stray += usize::from(obstacle(px - nx * c * k as f64, py - ny * c * k as f64));
-        }
-        s += c;
+    // The normal pointing away from the origin (the robot's side is across < 0).
+    let (mut nx, mut ny) = (-uy, ux);
+    if nx * from[0] + ny * from[1] < 0.0 {
+        (nx, ny) = (-nx, -ny);
     }
-    (samples, hits, stray)
+    let mut out = Vec::new();
+    for a in 0..e.rows {
+        for b in 0..e.cols {
+            if e.obstacle[a * e.cols + b] < 1 {
+                continue;
+            }
+            let x = ((a as i64 + e.meta.m0) as f64 + 0.5) * c;
+            let y = ((b as i64 + e.meta.n0) as f64 + 0.5) * c;
+            let (rx, ry) = (x - from[0], y - from[1]);
+            let along = rx * ux + ry * uy;
+            let across = rx * nx + ry * ny;
+            if along >= trim_m && along <= len - trim_m && across.abs() <= band_m {
+                out.push((along, across));
+            }
+        }
+    }
+    out
+}
+
+/// The wall's obstacle line, sampled per cell of length: for each cell-long
+/// bin along the wall (from `trim_m` to `len_m − trim_m`) the mean across
+/// offset of its obstacle cells, `None` for an empty bin.
+fn line_centres(pts: &[(f64, f64)], trim_m: f64, len_m: f64, cell_m: f64) -> Vec<Option<(f64, f64)>> {
+    let bins = ((len_m - 2.0 * trim_m) / cell_m).floor() as usize;
+    let mut sum = vec![(0.0, 0usize); bins];
+    for &(a, c) in pts {
+        let k = ((a - trim_m) / cell_m).floor() as usize;
+        if k < bins {
+            sum[k].0 += c;
+            sum[k].1 += 1;
+        }
+    }
+    sum.iter()
+        .enumerate()
+        .map(|(k, &(s, n))| (n > 0).then(|| (trim_m + (k as f64 + 0.5) * cell_m, s / n as f64)))
+        .collect()
+}
+
+/// Least-squares line across = a + b·along through the bin centres:
+/// (RMS residual m, angle to the wall °, intercept a, slope b).
+fn fit_line(centres: &[(f64, f64)]) -> (f64, f64, f64, f64) {
+    let n = centres.len() as f64;
+    let (ma, mc) = (centres.iter().map(|p| p.0).sum::<f64>() / n, centres.iter().map(|p| p.1).sum::<f64>() / n);
+    let (mut saa, mut sac) = (0.0, 0.0);
+    for &(a, c) in centres {
+        saa += (a - ma) * (a - ma);
+        sac += (a - ma) * (c - mc);
+    }
+    let b = sac / saa;
+    let a0 = mc - b * ma;
+    let rss: f64 = centres.iter().map(|&(a, c)| (c - a0 - b * a).powi(2)).sum();
+    ((rss / n).sqrt(), b.atan().to_degrees(), a0, b)
+}
+
+/// The longest run of empty bins of [`line_centres`], in cells.
+fn longest_gap_cells(centres: &[Option<(f64, f64)>]) -> usize {
+    let (mut best, mut run) = (0, 0);
+    for c in centres {
+        run = if c.is_some() { 0 } else { run + 1 };
+        best = best.max(run);
+    }
+    best
 }
 
 #[test]
-#[ignore = "fails with the mapper's defaults: a wall cell's height is replaced by each new observation \
-            (grid.replace_threshold_m), so the nodding scan line leaves the wall cells at the height it hit \
-            last (2–8 cm) and Eq. 14 resets their memory; passes with grid.replace_threshold_m = 5"]
 fn experiment_3_wall_corner_gives_straight_continuous_walls() {
     let dir = tempfile::tempdir().unwrap();
     let m = run("wall-corner", RobotConfig::default(), dir.path());
     print(&m);
     let e = read_map_export(dir.path()).unwrap();
     let s = Scenario::bundled("wall-corner").unwrap();
+    let c = e.meta.cell_m;
     // The walls as seen from the robot at the origin: wall 0 at x = 2 for
     // y ∈ [0, 2] (beyond the corner it is hidden), wall 1 at y = 2 for x ∈ [0, 2].
-    let visible = [([2.0, 0.0], [2.0, 2.0]), ([0.0, 2.0], [2.0, 2.0])];
+    // 0.15 m off each end: the corner and the free ends are edges, not line.
+    let visible: [([f64; 2], [f64; 2]); 2] = [([2.0, 0.0], [2.0, 2.0]), ([0.0, 2.0], [2.0, 2.0])];
+    let trim = 0.15;
     for (i, (from, to)) in visible.iter().enumerate() {
-        let half_thickness_cells = (s.walls[i].thickness_m / 2.0 / e.meta.cell_m).ceil() as i64;
-        let (samples, hits, stray) = wall_profile(&e, *from, *to, 0.3, half_thickness_cells + 2);
-        eprintln!("wall {i}: {hits}/{samples} samples on an obstacle line, {stray} stray obstacle cells beside it");
-        assert!(samples > 40);
-        // Continuous: every sample of the line is marked.
-        assert!(hits as f64 >= 0.98 * samples as f64, "wall {i}: {hits}/{samples}");
-        // Straight: nothing marked beside the line.
-        assert!(stray <= samples / 20, "wall {i}: {stray} stray cells");
+        let len = (to[0] - from[0]).hypot(to[1] - from[1]);
+        let half_thickness = s.walls[i].thickness_m / 2.0;
+        // Everything within 0.5 m of the wall's centre line counts: a stray
+        // or doubled line there shows in the fit.
+        let pts = wall_obstacle_cells(&e, *from, *to, trim, 0.5);
+        let centres = line_centres(&pts, trim, len, c);
+        let gap = longest_gap_cells(&centres);
+        let known: Vec<(f64, f64)> = centres.iter().flatten().copied().collect();
+        let (rms_m, angle_deg, a0, b) = fit_line(&known);
+        let offset_mid_m = a0 + b * 0.5 * len;
+        // Cells off the fitted line by more than 4 cells: a blob or a second line.
+        let stray = pts.iter().filter(|&&(a, x)| (x - a0 - b * a).abs() > 4.0 * c).count();
+        eprintln!(
+            "wall {i}: {} obstacle cells, {}/{} bins marked, longest gap {gap} cells; line fit rms {:.2} cm, \
+             angle {angle_deg:.2}°, at {:.1} cm from the centre line (near face at {:.1} cm); {stray} cells > 4 cells off it",
+            pts.len(),
+            known.len(),
+            centres.len(),
+            rms_m * 100.0,
+            offset_mid_m * 100.0,
+            -half_thickness * 100.0
+        );
+        // Continuous: no stretch of the wall longer than 2 cells (6 cm) without an obstacle cell.
+        assert!(gap <= 2, "wall {i}: a gap of {gap} cells");
+        // Straight: the line's centre wanders by at most one cell RMS from a
+        // straight fit, parallel to the wall within 2°, at the wall's near
+        // face (the side the robot sees) within 3 cells, with ≤ 2 % of the
+        // cells off it.
+        assert!(rms_m <= c, "wall {i}: residual {rms_m} m");
+        assert!(angle_deg.abs() <= 2.0, "wall {i}: line at {angle_deg}° to the wall");
+        assert!((offset_mid_m + half_thickness).abs() <= 3.0 * c, "wall {i}: line {offset_mid_m} m off the centre");
+        assert!(stray as f64 <= 0.02 * pts.len() as f64, "wall {i}: {stray} of {} cells off the line", pts.len());
     }
     assert!(m.false_obstacle_rate_open_floor.unwrap() < 0.005);
 }

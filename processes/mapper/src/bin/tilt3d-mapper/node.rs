@@ -2,6 +2,15 @@
 //! scan listener (with a deadline of `ipc.deadline_ms`); when it fires, the
 //! turntable and pose samples the scan needs are already queued, so they are
 //! drained first, then every queued scan in order.
+//!
+//! Replayable: the samples go through a [`StateGate`], which hands each scan
+//! exactly the samples stamped up to its last beam, and forgetting runs on
+//! the scans' stamps (inside the mapping core), so the map is a function of
+//! the scans fed and the samples recorded, not of arrival timing
+//! (`tilt3d-replay FILE.mcap` feeds a recording the same way). What still
+//! depends on timing is counted: degraded mode (in each verdict), shed
+//! scans (no tile for them), and the gate's late / early samples
+//! (mapper_stats.json).
 
 use std::time::{Duration, Instant};
 
@@ -12,6 +21,7 @@ use tilt3d_common::config::RobotConfig;
 use tilt3d_common::heartbeat::HeartbeatPublisher;
 use tilt3d_common::ipc::Ipc;
 use tilt3d_common::stats::LatencyHistogram;
+use tilt3d_mapper::state_gate::{GateCounters, StateGate, cut_pose};
 use tilt3d_mapper::{BeamLog, Mapper};
 use tilt3d_shared_types::{FlatnessVerdict, GridTile, PoseStamped, ScanPacket, TurntableState, services};
 
@@ -82,6 +92,7 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
         }
     }
     let mut beam_log = (opts.beam_log_scans > 0).then(BeamLog::new);
+    let mut gate = StateGate::default();
 
     let waitset = ipc.waitset()?;
     let deadline = Duration::from_millis(cfg.ipc.deadline_ms);
@@ -106,6 +117,7 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
                 overruns: overload.overruns,
                 shed_scans,
                 missed_deadlines,
+                gate: *gate.counters(),
             }
         };
     }
@@ -157,12 +169,8 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
 
         // State first: every beam of the queued scans is then inside the
         // histories (the scanner publishes a scan ~15 ms after its last beam).
-        table.drain(|s| {
-            let _ = mapper.push_turntable(s);
-        })?;
-        poses.drain(|p| {
-            let _ = mapper.push_pose(p);
-        })?;
+        table.drain(|s| gate.queue_turntable(&mut mapper, s))?;
+        poses.drain(|p| gate.queue_pose(&mut mapper, p))?;
         scan_batch.clear();
         scans.drain(|s| {
             if scan_batch.len() < scan_batch.capacity() {
@@ -191,21 +199,23 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
             if !opts.inject_delay.is_zero() {
                 std::thread::sleep(opts.inject_delay);
             }
-            if let Some(report) = mapper.process_scan(scan)
+            let report = gate.feed_scan(&mut mapper, scan);
+            if let Some(report) = report
                 && let Some(log) = beam_log.as_mut()
                 && log.rows() < opts.beam_log_scans
             {
                 let _ = log.push(report);
             }
+            let report_stamp_ns = report.map(|r| r.last_beam_stamp_ns);
             last_done = ResumePoint {
                 last_receive_stamp_ns: scan.host_receive_stamp_ns,
                 last_seq: scan.seq,
                 scans_processed_total: last_done.scans_processed_total + 1,
             };
-            let now = monotonic_ns();
-            mapper.forget(now);
+            let cut = cut_pose(&mapper, report_stamp_ns);
             tiles.publish_with(|t| {
-                if mapper.fill_local_tile(t) {
+                if let Some(p) = &cut {
+                    mapper.fill_local_tile_at(p, t);
                     tile_known =
                         t.elevation_steps.iter().filter(|&&e| e != tilt3d_shared_types::ELEVATION_UNKNOWN).count()
                             as u64;
@@ -218,7 +228,10 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
                 t.scan_receive_stamp_ns = scan.host_receive_stamp_ns;
             })?;
             tile_seq += 1;
-            let mut v = mapper.front_strip_verdict();
+            let mut v = match &cut {
+                Some(p) => mapper.front_strip_verdict_at(p),
+                None => mapper.front_strip_verdict(),
+            };
             v.seq = verdict_seq;
             v.scan_seq = scan.seq;
             v.scan_receive_stamp_ns = scan.host_receive_stamp_ns;
@@ -230,8 +243,12 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
         }
         if missed && !woke_by_scan {
             // No scan: navigation still gets a verdict every deadline (it
-            // reads "unknown" for ground it has no data for).
-            let mut v = mapper.front_strip_verdict();
+            // reads "unknown" for ground it has no data for), at the newest
+            // pose received, which stays queued for the next scan.
+            let mut v = match gate.newest_pose() {
+                Some(p) => mapper.front_strip_verdict_at(&p),
+                None => mapper.front_strip_verdict(),
+            };
             v.seq = verdict_seq;
             v.stamp_ns = monotonic_ns();
             verdicts.publish(&v)?;
@@ -270,6 +287,7 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
     }
 
     tracing::info!("stopping: last scan, checkpoint, map export");
+    gate.release_all(&mut mapper);
     if let Some(report) = mapper.flush()
         && let Some(log) = beam_log.as_mut()
         && log.rows() < opts.beam_log_scans
@@ -290,6 +308,7 @@ struct LoopStats {
     overruns: u64,
     shed_scans: u64,
     missed_deadlines: u64,
+    gate: GateCounters,
 }
 
 fn write_export(mapper: &Mapper, cfg: &RobotConfig, beams: Option<&BeamLog>, latency: &LatencyHistogram, l: LoopStats) {
@@ -309,7 +328,9 @@ fn write_export(mapper: &Mapper, cfg: &RobotConfig, beams: Option<&BeamLog>, lat
         "{{\n  \"latency_receive_to_publish_us\": {},\n  \"scans_received\": {},\n  \"scans_processed\": {},\n  \"scans_processed_this_instance\": {},\n  \
          \"beams_used\": {},\n  \"beams_no_echo\": {},\n  \"beams_daf_rejected\": {},\n  \"beams_unused\": {},\n  \
          \"beams_state_missing\": {},\n  \"seq_breaks\": {},\n  \"bad_packets\": {},\n  \"degraded_scans\": {},\n  \"overruns\": {},\n  \"shed_scans\": {},\n  \
-         \"missed_deadlines\": {}\n}}\n",
+         \"missed_deadlines\": {},\n  \
+         \"late_state_samples\": {},\n  \"late_state_samples_needed\": {},\n  \"early_release_scans\": {},\n  \
+         \"state_queue_overflows\": {}\n}}\n",
         latency.summary().to_json(),
         c.scans_received,
         l.scans_total,
@@ -324,7 +345,11 @@ fn write_export(mapper: &Mapper, cfg: &RobotConfig, beams: Option<&BeamLog>, lat
         c.degraded_scans,
         l.overruns,
         l.shed_scans,
-        l.missed_deadlines
+        l.missed_deadlines,
+        l.gate.late_samples,
+        l.gate.late_samples_needed,
+        l.gate.early_release_scans,
+        l.gate.queue_overflows
     );
     if let Err(e) = std::fs::write(dir.join("mapper_stats.json"), stats) {
         tracing::error!(error = %e, "writing mapper_stats.json failed");
