@@ -31,6 +31,10 @@
 /// Largest phase correction per cycle while locked.
 pub const MAX_SLEW_NS: u64 = 500_000;
 
+/// A completion observed later than the grid moves the grid by only this
+/// fraction of the difference (see [`QuerySchedule::track_grid`]).
+const LATE_GAIN: i128 = 32;
+
 /// Requests ahead considered when finding the phases the cycle visits: the
 /// visited phases of cycle / grid ratios in use (40 / 26.67 ms: 2 phases;
 /// 40 / 13.33 ms: 1) repeat well within it.
@@ -116,7 +120,18 @@ impl QuerySchedule {
     /// `completion_ns` (a point of the mirror grid). Re-aims the next
     /// request.
     pub fn completed(&mut self, completion_ns: u64, now_ns: u64) {
-        self.completion_ns = Some(completion_ns);
+        let before = self.completion_ns;
+        let anchor = self.track_grid(completion_ns);
+        // An earlier grid is evidence, not noise (see `track_grid`): follow
+        // it in one step rather than by the slew limit.
+        let trusted_jump = before.is_some_and(|b| {
+            let p = self.grid_ns as i128;
+            let mut d = (anchor as i128 - b as i128).rem_euclid(p);
+            if d > p / 2 {
+                d -= p;
+            }
+            d < -(MAX_SLEW_NS as i128)
+        });
         let Some(next) = self.next_request_ns else { return };
         if next <= now_ns {
             // The reply overran its cycle: re-align from now in one step.
@@ -127,10 +142,12 @@ impl QuerySchedule {
         }
         let base = next.max(now_ns);
         // Shifting the requests later by s shortens every wait by s.
-        let wait = self.smallest_wait_ns(base, completion_ns);
+        let wait = self.smallest_wait_ns(base, anchor);
         let error = wait as i64 - self.lead_ns as i64;
-        let shift = if self.locked {
+        let shift = if self.locked && !trusted_jump {
             error.clamp(-(MAX_SLEW_NS as i64), MAX_SLEW_NS as i64)
+        } else if self.locked {
+            error
         } else if error >= 0 {
             error
         } else {
@@ -139,6 +156,31 @@ impl QuerySchedule {
         };
         self.next_request_ns = Some(base.saturating_add_signed(shift));
         self.locked = true;
+    }
+
+    /// Updates the estimate of the completion grid with one observed
+    /// completion and returns it. Every delay on the way (the device's own
+    /// scheduling, the pty, this process waking) makes a reply look *later*
+    /// than its scan completed, never earlier: so the grid follows an
+    /// earlier observation at once and a later one only by 1/[`LATE_GAIN`]
+    /// (a lower envelope that still tracks a real clock drift).
+    fn track_grid(&mut self, observed_ns: u64) -> u64 {
+        let anchor = match self.completion_ns {
+            None => observed_ns,
+            Some(a) => {
+                let p = self.grid_ns as i128;
+                // Phase of the observation against the grid, in (−P/2, P/2].
+                let mut e = (observed_ns as i128 - a as i128).rem_euclid(p);
+                if e > p / 2 {
+                    e -= p;
+                }
+                let on_grid = observed_ns as i128 - e;
+                let step = if e < 0 { e } else { e / LATE_GAIN };
+                (on_grid + step).clamp(0, u64::MAX as i128) as u64
+            }
+        };
+        self.completion_ns = Some(anchor);
+        anchor
     }
 
     /// The shortest wait for a scan among the requests `base + k · cycle`
@@ -261,6 +303,23 @@ mod tests {
             assert!(end - t < CYCLE, "slipped: reply {} ms after request", (end - t) as f64 * 1e-6);
             let wait = s.wait_for_scan_ns(t).unwrap_or(0);
             assert!(wait > 0);
+        }
+    }
+
+    #[test]
+    fn one_sided_delays_larger_than_the_lead_neither_slip_nor_drift() {
+        // Replies read late by up to 8 ms (> the 6 ms lead), never early: a
+        // lock on the raw stamps would creep late and start missing scans.
+        let epoch = 4_000_000_000;
+        let (s, sent) = run(epoch + 2_000_000, epoch, 800, |i| match i % 5 {
+            0 => 8_000_000,
+            2 => 3_000_000,
+            _ => (i as i64 % 4) * 500_000,
+        });
+        assert_eq!(s.slips(), 0);
+        for &t in &sent[5..] {
+            let (_, end) = reply(t, epoch);
+            assert!(end - t < CYCLE - 4_000_000, "reply {} ms after request", (end - t) as f64 * 1e-6);
         }
     }
 
