@@ -146,9 +146,7 @@ impl QuerySchedule {
         let error = wait as i64 - self.lead_ns as i64;
         let shift = if self.locked && !trusted_jump {
             error.clamp(-(MAX_SLEW_NS as i64), MAX_SLEW_NS as i64)
-        } else if self.locked {
-            error
-        } else if error >= 0 {
+        } else if self.locked || error >= 0 {
             error
         } else {
             // Never earlier than planned when aligning: go one grid later.
