@@ -201,18 +201,26 @@ impl StageCollector {
         self.counts.period_max_ns = self.counts.period_max_ns.max(period);
     }
 
-    /// The mapper's own time and the DAF delay of an output built from scan
-    /// `scan_seq` (received at `scan_receive_ns`) and published at `stamp_ns`.
+    /// The mapper's own time and the DAF delay of an output published at
+    /// `stamp_ns` that names scan `scan_seq` (received at `scan_receive_ns`).
+    /// An output may name the scan it judged (then its successor, already
+    /// received, is what let the DAF judge it) or, as `tilt3d-mapper` does,
+    /// the scan whose arrival completed it (then the DAF delay is the period
+    /// since its predecessor, the scan it mapped).
     fn mapper_span(&mut self, scan_seq: u64, scan_receive_ns: u64, stamp_ns: u64) -> Option<(u64, Option<u64>)> {
-        match self.scan_receive_ns(scan_seq + 1) {
-            Some(next) if next >= scan_receive_ns && next <= stamp_ns => {
-                Some((stamp_ns - next, span(scan_receive_ns, next).or(Some(0))))
-            }
-            _ => {
-                self.counts.without_daf_successor += 1;
-                span(scan_receive_ns, stamp_ns).map(|d| (d, None))
-            }
+        if let Some(next) = self.scan_receive_ns(scan_seq + 1)
+            && next >= scan_receive_ns
+            && next <= stamp_ns
+        {
+            return Some((stamp_ns - next, span(scan_receive_ns, next).or(Some(0))));
         }
+        let own = span(scan_receive_ns, stamp_ns)?;
+        let daf =
+            scan_seq.checked_sub(1).and_then(|p| self.scan_receive_ns(p)).and_then(|prev| span(prev, scan_receive_ns));
+        if daf.is_none() {
+            self.counts.without_daf_successor += 1;
+        }
+        Some((own, daf))
     }
 
     /// One GridTile.
@@ -414,6 +422,19 @@ mod tests {
         assert_eq!(summary(&st, "daf_delay").count, 0);
         assert_eq!(c.counts().without_daf_successor, 1);
         assert_eq!(c.counts().verdicts, 1);
+    }
+
+    #[test]
+    fn an_output_naming_the_arriving_scan_gets_the_period_since_its_predecessor() {
+        let mut c = StageCollector::new(40 * MS, 5 * MS, T0);
+        c.on_scan(&scan(10, T0, T0 + 300 * US), T0 + 400 * US);
+        c.on_scan(&scan(11, T0 + 40 * MS, T0 + 40 * MS + 300 * US), T0 + 40 * MS + 400 * US);
+        // tilt3d-mapper: the tile made on scan 11's arrival names scan 11.
+        c.on_tile(&tile(11, T0 + 40 * MS, T0 + 41 * MS), T0 + 41 * MS);
+        let st = c.stages();
+        assert_eq!(summary(&st, "mapper_tile").p50_us, 1_000);
+        assert_eq!(summary(&st, "daf_delay").p50_us, 40_000);
+        assert_eq!(c.counts().without_daf_successor, 0);
     }
 
     #[test]
