@@ -23,10 +23,12 @@
 //! taken from its systemd units (deploy/systemd: CPU and SCHED_FIFO priority
 //! per role) into the `[realtime]` section. In `rt` the bench checks after
 //! the warm-up that every robot process really runs SCHED_FIFO and sets it
-//! from outside, the way systemd does, for any that did not; the simulator,
-//! which stands in for hardware a CPU hog cannot slow down, gets SCHED_FIFO
-//! above the robot processes; the bench's own subscriber runs with the
-//! mapper's settings. The JSON records every process's scheduling.
+//! from outside, the way systemd does, for any that did not, and the
+//! bench's own subscriber runs with the mapper's settings. In every mode the
+//! simulator, which stands in for hardware whose timing no host load
+//! changes, gets SCHED_FIFO above the robot processes' priorities (where
+//! permitted; a warning otherwise), so a missed deadline is the robot
+//! processes' own. The JSON records every process's scheduling.
 
 pub mod collector;
 pub mod system;
@@ -450,8 +452,13 @@ pub fn run(args: &LatencyArgs) -> Result<LatencyReport> {
     let run_dir = out.join(&name);
     let template_path = args.robot_config.clone().unwrap_or_else(world::default_robot_template);
     let template = RobotConfig::load(&template_path)?;
+    let project_rt = world::project_realtime(&world::default_systemd_dir(), &ROBOT_PROCESSES, machine.nproc)?;
+    // The simulator is the hardware in every mode: a real LMS291's mirror and
+    // UART keep time whatever the host's scheduler does, so it runs above the
+    // robot processes even where they run SCHED_OTHER (idle, hog).
+    let sim_fifo_priority = project_rt.fifo_priority.values().max().map(|p| (p + 10).min(99));
     let realtime = match args.mode {
-        Mode::Rt => Some(world::project_realtime(&world::default_systemd_dir(), &ROBOT_PROCESSES, machine.nproc)?),
+        Mode::Rt => Some(project_rt),
         _ => None,
     };
     let robot = world::bench_robot_config(
@@ -488,7 +495,8 @@ pub fn run(args: &LatencyArgs) -> Result<LatencyReport> {
         .spawn()
         .context("starting tilt3d-launch")?;
 
-    let outcome = measure(args, &plan, &robot, realtime.as_ref(), &mut launcher, &mut hog, &mut warnings);
+    let scheduling = Scheduling { realtime: realtime.as_ref(), sim_fifo_priority };
+    let outcome = measure(args, &plan, &robot, &scheduling, &mut launcher, &mut hog, &mut warnings);
 
     // Orderly stop: SIGINT is the launcher's Ctrl-C (stop in order, export, summary).
     if !system::stop_child(&mut launcher, libc::SIGINT, Duration::from_secs(40)) {
@@ -545,45 +553,49 @@ pub fn run(args: &LatencyArgs) -> Result<LatencyReport> {
     })
 }
 
-/// Scheduling of the group's processes; in `rt`, sets SCHED_FIFO from
-/// outside (as systemd would) on any robot process that did not set it
-/// itself, and on the simulator above them all.
-fn check_scheduling(
-    launcher_pid: u32,
-    realtime: Option<&RealtimeConfig>,
-    warnings: &mut Vec<String>,
-) -> Vec<ProcessScheduling> {
+/// How a run schedules the group.
+struct Scheduling<'a> {
+    /// The project's real-time settings (`rt` only).
+    realtime: Option<&'a RealtimeConfig>,
+    /// The simulator's SCHED_FIFO priority, in every mode.
+    sim_fifo_priority: Option<i32>,
+}
+
+/// Scheduling of the group's processes: sets SCHED_FIFO on the simulator
+/// (every mode), and in `rt` from outside (as systemd would) on any robot
+/// process that did not set it itself.
+fn check_scheduling(launcher_pid: u32, scheduling: &Scheduling, warnings: &mut Vec<String>) -> Vec<ProcessScheduling> {
     let mut out = Vec::new();
     for (pid, comm) in system::children_of(launcher_pid) {
         let role = comm.strip_prefix("tilt3d-").unwrap_or(&comm).to_string();
         let Some(mut s) = system::scheduling_of(pid, &comm) else { continue };
-        if let Some(rt) = realtime {
-            let wanted = if role == "sim" {
-                // Above every robot process: the simulator is the hardware.
-                rt.fifo_priority.values().max().map(|p| (p + 10).min(99))
+        let wanted = if role == "sim" {
+            scheduling.sim_fifo_priority
+        } else {
+            scheduling.realtime.and_then(|rt| rt.fifo_priority.get(&role).copied())
+        };
+        if let Some(prio) = wanted {
+            if s.policy == "SCHED_FIFO" && s.priority == prio {
+                s.set_by = "process";
             } else {
-                rt.fifo_priority.get(&role).copied()
-            };
-            if let Some(prio) = wanted {
-                if s.policy == "SCHED_FIFO" && s.priority == prio {
-                    s.set_by = "process";
-                } else {
-                    if role != "sim" {
-                        warnings.push(format!(
-                            "{comm} runs {} {} although [realtime] asks SCHED_FIFO {prio}: set from outside, as systemd does",
-                            s.policy, s.priority
-                        ));
-                    }
-                    let cpus = if role == "sim" { None } else { rt.cpus.get(&role).map(Vec::as_slice) };
-                    match system::set_fifo(pid, prio, cpus) {
-                        Ok(()) => {
-                            if let Some(again) = system::scheduling_of(pid, &comm) {
-                                s = again;
-                            }
-                            s.set_by = "bench";
+                if role != "sim" {
+                    warnings.push(format!(
+                        "{comm} runs {} {} although [realtime] asks SCHED_FIFO {prio}: set from outside, as systemd does",
+                        s.policy, s.priority
+                    ));
+                }
+                let cpus = match scheduling.realtime {
+                    Some(rt) if role != "sim" => rt.cpus.get(&role).map(Vec::as_slice),
+                    _ => None,
+                };
+                match system::set_fifo(pid, prio, cpus) {
+                    Ok(()) => {
+                        if let Some(again) = system::scheduling_of(pid, &comm) {
+                            s = again;
                         }
-                        Err(e) => warnings.push(format!("cannot set SCHED_FIFO on {comm}: {e}")),
+                        s.set_by = "bench";
                     }
+                    Err(e) => warnings.push(format!("cannot set SCHED_FIFO on {comm}: {e}")),
                 }
             }
         }
@@ -598,7 +610,7 @@ fn measure(
     args: &LatencyArgs,
     plan: &LaunchPlan,
     robot: &RobotConfig,
-    realtime: Option<&RealtimeConfig>,
+    scheduling: &Scheduling,
     launcher: &mut Child,
     hog: &mut Option<Hog>,
     warnings: &mut Vec<String>,
@@ -615,7 +627,7 @@ fn measure(
         handed.ipc.clone()
     };
     let ipc = Ipc::new("bench", &ipc_cfg)?;
-    if let Some(rt) = realtime {
+    if let Some(rt) = scheduling.realtime {
         // The bench's subscriber is a consumer like the mapper: its settings.
         let mine = RealtimeConfig {
             enabled: true,
@@ -709,7 +721,7 @@ fn measure(
             }
         }
         match then {
-            Then::CheckScheduling => processes = check_scheduling(launcher_pid, realtime, warnings),
+            Then::CheckScheduling => processes = check_scheduling(launcher_pid, scheduling, warnings),
             Then::StartCpuClock => cpu_start = (monotonic_ns(), system::cpu_snapshot(launcher_pid)),
             Then::StopCpuClock => {
                 let now = monotonic_ns();

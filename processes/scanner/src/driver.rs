@@ -252,6 +252,8 @@ pub struct Lms291Driver {
     schedule: QuerySchedule,
     /// When the last request frame went out (its reply's `reply_wait_us`).
     request_sent_ns: u64,
+    /// When the query schedule wanted that request out.
+    request_planned_ns: u64,
 }
 
 impl Lms291Driver {
@@ -295,6 +297,7 @@ impl Lms291Driver {
             backoff_ms,
             schedule,
             request_sent_ns: 0,
+            request_planned_ns: 0,
         })
     }
 
@@ -370,7 +373,15 @@ impl Lms291Driver {
             out.reply_wait_us = u32::try_from(self.reply_stamp_ns.saturating_sub(self.request_sent_ns) / 1000)
                 .unwrap_or(u32::MAX)
                 .max(1);
-            self.schedule.completed(out.last_beam_stamp_ns, monotonic_ns());
+            self.schedule.completed(out.last_beam_stamp_ns, self.request_sent_ns, monotonic_ns());
+            if self.schedule.slips() > self.counters.cycle_slips {
+                // Which side was late: the request (host) or the reply (mirror, wire).
+                tracing::warn!(
+                    request_late_us = self.request_sent_ns.saturating_sub(self.request_planned_ns) / 1000,
+                    reply_wait_us = out.reply_wait_us,
+                    "query cycle slipped: the reply ended after the next request was due"
+                );
+            }
             self.counters.cycle_slips = self.schedule.slips();
         }
         self.seq += 1;
@@ -671,6 +682,7 @@ impl Lms291Driver {
         // The cycle's grid is the plan, not the write: oversleeping must not
         // stretch the 40 ms.
         self.schedule.sent(planned);
+        self.request_planned_ns = planned;
         let g = session.format.geometry;
         // Worst case: a full scan period until the next scan completes, then its transfer.
         let b0_bytes = 2 * g.value_count() + 9;

@@ -14,19 +14,33 @@
 //! [`QuerySchedule`] keeps the requests on a fixed `cycle` grid but locks
 //! that grid's phase to the completions the replies reveal: the request that
 //! comes closest before a completion leads it by [`QuerySchedule::lead_ns`].
-//! The lead balances two margins: a request later than its completion by
-//! more than the lead waits a whole grid period more, and the request that
-//! waits longest (lead + grid − smallest gap between the visited phases)
-//! plus the reply's tail (transfer and response latency) must end inside
-//! the cycle. At 40 ms / 26.67 ms the requests alternate between two phases
-//! 13.33 ms apart; with the 14.6 ms transfer the lead is 6 ms, the requests
-//! wait 6 ms and 19.3 ms for their scans, and the replies end 20.6 ms and
-//! 34 ms after their requests: 6 ms of margin on either side for jitter.
+//! The lead splits the cycle's slack between two margins: a request later
+//! than its completion by more than the lead waits a whole grid period
+//! more, and the request that waits longest (lead + grid − smallest gap
+//! between the visited phases) plus the reply's tail (transfer and response
+//! latency) must end inside the cycle. Both margins meet the same kind of
+//! delay: a request is late by one timer wake-up of this process, a reply
+//! by the device's response and the read wake-ups along its transfer. The
+//! reply keeps [`REPLY_SHARE_OF_SLACK`] (half) of the slack and the lead is
+//! the rest, a split measured rather than argued: on the simulator (10-minute bench runs, this 2-vCPU VM) the
+//! slips that remained came from either side, requests 3.3–5.4 ms late and
+//! replies 6–13 ms late, and a 3 / 9 ms split slipped no less than the even
+//! one (idle at SCHED_OTHER: 9 against 13 and 20; with the real-time
+//! settings under a CPU hog: 3 against 0). At 40 ms / 26.67 ms the requests
+//! alternate between two phases 13.33 ms apart; with the 14.6 ms transfer
+//! the slack is 12 ms, the lead 6 ms, the requests wait 6 ms and 19.3 ms for
+//! their scans, and the replies end 20.6 ms and 34 ms after their requests:
+//! 6 ms of margin on either side. Every slip is logged with which side was
+//! late.
 //!
 //! The lock corrects at most [`MAX_SLEW_NS`] per cycle, so one late reply
 //! (a stamp delayed by load) cannot throw the phase; it re-aligns in one
 //! step only at the start and after a slip (a reply that ended after the
 //! next request was due), which it counts.
+
+/// Share of the cycle's slack kept for a late reply; the rest is the lead,
+/// the margin for a late request (see the module doc).
+pub const REPLY_SHARE_OF_SLACK: f64 = 0.5;
 
 /// Largest phase correction per cycle while locked.
 pub const MAX_SLEW_NS: u64 = 500_000;
@@ -72,9 +86,10 @@ impl QuerySchedule {
         }
     }
 
-    /// The lead that leaves equal margins before the nearest completion and
-    /// before the end of the cycle, at most half the smallest gap between
-    /// the grid phases that requests every `cycle_ns` visit.
+    /// The lead: the request's share of the slack between the longest
+    /// reply and the end of the cycle (the reply keeps
+    /// [`REPLY_SHARE_OF_SLACK`]), at most half the smallest gap between the
+    /// grid phases that requests every `cycle_ns` visit.
     fn lead_for(cycle_ns: u64, grid_ns: u64, reply_tail_ns: u64) -> u64 {
         let mut phases: Vec<u64> = (0..PHASES_CONSIDERED).map(|k| (k * cycle_ns) % grid_ns).collect();
         phases.sort_unstable();
@@ -84,7 +99,8 @@ impl QuerySchedule {
         let longest_wait_beyond_lead = grid_ns.saturating_sub(smallest_gap.min(grid_ns) % grid_ns);
         let longest_wait_beyond_lead = if phases.len() == 1 { 0 } else { longest_wait_beyond_lead };
         let slack = cycle_ns.saturating_sub(longest_wait_beyond_lead + reply_tail_ns);
-        (slack / 2).min(smallest_gap / 2).max(1)
+        let request_share = ((1.0 - REPLY_SHARE_OF_SLACK) * slack as f64) as u64;
+        request_share.min(smallest_gap / 2).max(1)
     }
 
     /// The lead the lock keeps before the nearest completion.
@@ -117,21 +133,13 @@ impl QuerySchedule {
     }
 
     /// A reply ended at `now_ns`; its scan's last beam was measured at
-    /// `completion_ns` (a point of the mirror grid). Re-aims the next
-    /// request.
-    pub fn completed(&mut self, completion_ns: u64, now_ns: u64) {
-        let before = self.completion_ns;
-        let anchor = self.track_grid(completion_ns);
+    /// `completion_ns` (a point of the mirror grid), and its request went
+    /// out at `request_ns`. Re-aims the next request.
+    pub fn completed(&mut self, completion_ns: u64, request_ns: u64, now_ns: u64) {
+        let (anchor, jumped_earlier) = self.track_grid(completion_ns, request_ns);
         // An earlier grid is evidence, not noise (see `track_grid`): follow
         // it in one step rather than by the slew limit.
-        let trusted_jump = before.is_some_and(|b| {
-            let p = self.grid_ns as i128;
-            let mut d = (anchor as i128 - b as i128).rem_euclid(p);
-            if d > p / 2 {
-                d -= p;
-            }
-            d < -(MAX_SLEW_NS as i128)
-        });
+        let trusted_jump = jumped_earlier;
         let Some(next) = self.next_request_ns else { return };
         if next <= now_ns {
             // The reply overran its cycle: re-align from now in one step.
@@ -157,40 +165,52 @@ impl QuerySchedule {
     }
 
     /// Updates the estimate of the completion grid with one observed
-    /// completion and returns it. Every delay on the way (the device's own
-    /// scheduling, the pty, this process waking) makes a reply look *later*
-    /// than its scan completed, never earlier: so the grid follows an
-    /// earlier observation at once and a later one only by 1/[`LATE_GAIN`]
-    /// (a lower envelope that still tracks a real clock drift).
-    fn track_grid(&mut self, observed_ns: u64) -> u64 {
-        let anchor = match self.completion_ns {
-            None => observed_ns,
+    /// completion and returns it, and whether it moved earlier by more than
+    /// the slew limit. Every delay on the way (the device's own scheduling,
+    /// the pty, this process waking) makes a reply look *later* than its scan
+    /// completed, never earlier: so the grid follows an earlier observation
+    /// at once and a later one only by 1/[`LATE_GAIN`] (a lower envelope that
+    /// still tracks a real clock drift).
+    ///
+    /// The observation is compared with the completion its request should
+    /// have met (the first on the grid after `request_ns`), not with the
+    /// grid modulo its period: a reply read more than half a grid late would
+    /// otherwise pass for an earlier grid and throw the phase (seen once in a
+    /// 10-minute bench run: a reply read 90 ms late, then four slips while
+    /// the lock crept back). A stamp later than half a grid is a delay, never
+    /// drift, and moves nothing; a stamp before its own request is not a
+    /// completion at all.
+    fn track_grid(&mut self, observed_ns: u64, request_ns: u64) -> (u64, bool) {
+        let (anchor, jumped_earlier) = match self.completion_ns {
+            None => (observed_ns, false),
             Some(a) => {
-                let p = self.grid_ns as i128;
-                // Phase of the observation against the grid, in (−P/2, P/2].
-                let mut e = (observed_ns as i128 - a as i128).rem_euclid(p);
-                if e > p / 2 {
-                    e -= p;
+                let expected = request_ns as i128 + self.wait_on_grid_ns(request_ns, a) as i128;
+                let e = observed_ns as i128 - expected;
+                if observed_ns <= request_ns || e > self.grid_ns as i128 / 2 {
+                    (a, false)
+                } else if e < 0 {
+                    (observed_ns, e < -(MAX_SLEW_NS as i128))
+                } else {
+                    ((expected + e / LATE_GAIN) as u64, false)
                 }
-                let on_grid = observed_ns as i128 - e;
-                let step = if e < 0 { e } else { e / LATE_GAIN };
-                (on_grid + step).clamp(0, u64::MAX as i128) as u64
             }
         };
         self.completion_ns = Some(anchor);
-        anchor
+        (anchor, jumped_earlier)
+    }
+
+    /// Time from `request_ns` to the first point after it of the grid
+    /// through `completion_ns`, in (0, grid].
+    fn wait_on_grid_ns(&self, request_ns: u64, completion_ns: u64) -> u64 {
+        let behind = (request_ns as i128 - completion_ns as i128).rem_euclid(self.grid_ns as i128) as u64;
+        self.grid_ns - behind
     }
 
     /// The shortest wait for a scan among the requests `base + k · cycle`
     /// (k ≥ 0) on the grid through `completion_ns`.
     fn smallest_wait_ns(&self, base: u64, completion_ns: u64) -> u64 {
         (0..PHASES_CONSIDERED)
-            .map(|k| {
-                let r = base + k * self.cycle_ns;
-                // Time to the first grid point after r, in (0, grid].
-                let behind = (r as i128 - completion_ns as i128).rem_euclid(self.grid_ns as i128) as u64;
-                self.grid_ns - behind
-            })
+            .map(|k| self.wait_on_grid_ns(base + k * self.cycle_ns, completion_ns))
             .min()
             .unwrap_or(self.grid_ns)
     }
@@ -198,9 +218,7 @@ impl QuerySchedule {
     /// For tests and logs: how long the request at `request_ns` waits for
     /// its scan on the grid through the last completion.
     pub fn wait_for_scan_ns(&self, request_ns: u64) -> Option<u64> {
-        let c = self.completion_ns?;
-        let behind = (request_ns as i128 - c as i128).rem_euclid(self.grid_ns as i128) as u64;
-        Some(self.grid_ns - behind)
+        Some(self.wait_on_grid_ns(request_ns, self.completion_ns?))
     }
 }
 
@@ -232,18 +250,23 @@ mod tests {
             sent.push(t);
             let (completion, end) = reply(t, epoch);
             now = end;
-            s.completed(completion.saturating_add_signed(stamp_jitter(i)), now);
+            s.completed(completion.saturating_add_signed(stamp_jitter(i)), t, now);
         }
         (s, sent)
     }
 
     #[test]
-    fn lead_balances_the_margins_of_the_two_phases() {
+    fn lead_splits_the_slack_between_request_and_reply() {
         // 40 mod 26.67 = 13.33 ms: two phases, 13.33 ms apart; the longer
         // wait is lead + 13.33 ms, its reply ends 14.64 ms later.
         let s = QuerySchedule::new(CYCLE, GRID, TRANSFER);
-        let want = (CYCLE - GRID / 2 - TRANSFER) / 2;
+        let slack = CYCLE - GRID / 2 - TRANSFER;
+        let want = ((1.0 - REPLY_SHARE_OF_SLACK) * slack as f64) as u64;
         assert!(s.lead_ns().abs_diff(want) < 10_000, "{} vs {want}", s.lead_ns());
+        // The longest reply keeps its share of the slack before the cycle ends.
+        let longest_reply = s.lead_ns() + GRID / 2 + TRANSFER;
+        let reply_margin = (REPLY_SHARE_OF_SLACK * slack as f64) as u64;
+        assert!((CYCLE - longest_reply).abs_diff(reply_margin) < 30_000);
         // A longer tail (3 ms response latency) leaves less; never more
         // than half the gap between the phases.
         assert!(QuerySchedule::new(CYCLE, GRID, TRANSFER + 3_000_000).lead_ns() < s.lead_ns());
@@ -321,6 +344,57 @@ mod tests {
         }
     }
 
+    /// Runs `cycles` cycles in which the reply of cycle `i` is read late by
+    /// `delay(i, wait)` (its stamp and its end alike; `wait` is how long the
+    /// request waited for its scan), and returns the slips.
+    fn slips_with_delays(start: u64, epoch: u64, cycles: usize, delay: impl Fn(usize, u64) -> u64) -> u64 {
+        let mut s = QuerySchedule::new(CYCLE, GRID, TRANSFER);
+        let mut now = start;
+        for i in 0..cycles {
+            let t = s.request_at(now);
+            s.sent(t);
+            let (c, end) = reply(t, epoch);
+            let d = delay(i, c - t);
+            now = end + d;
+            s.completed(c + d, t, now);
+        }
+        s.slips()
+    }
+
+    #[test]
+    fn one_stalled_reply_costs_one_slip_not_a_run_of_them() {
+        // Seen on the VM: one reply read ~90 ms late. Its stamp, taken modulo
+        // the grid, looks like an earlier grid; trusted, it threw the phase and
+        // the next four cycles slipped too.
+        let epoch = 5_000_000_000;
+        for stall_ms in [60, 75, 90, 100, 110] {
+            let slips =
+                slips_with_delays(
+                    epoch + 1_000_000,
+                    epoch,
+                    300,
+                    |i, _| {
+                        if i == 100 { stall_ms * 1_000_000 } else { 0 }
+                    },
+                );
+            assert_eq!(slips, 1, "a {stall_ms} ms stall");
+        }
+    }
+
+    #[test]
+    fn a_short_wait_read_late_by_half_a_grid_does_not_slip() {
+        // A request that waited the lead for its scan, read 14–19 ms late: the
+        // reply still ends inside the cycle, and its stamp (late by more than
+        // half a grid) must not pass for an earlier grid.
+        let epoch = 6_000_000_000;
+        for late_ms in 1..=19 {
+            let slips = slips_with_delays(epoch + 1_000_000, epoch, 300, |i, wait| {
+                if i >= 100 && i % 10 == 0 && wait < GRID / 2 { late_ms * 1_000_000 } else { 0 }
+            });
+            assert_eq!(slips, 0, "short waits read {late_ms} ms late");
+        }
+    }
+
     #[test]
     fn a_late_reply_counts_one_slip_and_realigns() {
         let epoch = 2_000_000_000;
@@ -331,7 +405,7 @@ mod tests {
             s.sent(t);
             let (c, end) = reply(t, epoch);
             now = end;
-            s.completed(c, now);
+            s.completed(c, t, now);
         }
         // The process was descheduled for 100 ms before the next request.
         now += 100_000_000;
@@ -339,7 +413,7 @@ mod tests {
         assert_eq!(t, now, "after an overrun the request goes out at once");
         s.sent(t);
         let (c, end) = reply(t, epoch);
-        s.completed(c, end + 45_000_000); // and its reply was read late
+        s.completed(c, t, end + 45_000_000); // and its reply was read late
         assert_eq!(s.slips(), 1);
         now = end + 45_000_000;
         for _ in 0..10 {
@@ -348,7 +422,7 @@ mod tests {
             let (c, end) = reply(t, epoch);
             assert!(end - t < CYCLE);
             now = end;
-            s.completed(c, now);
+            s.completed(c, t, now);
         }
         assert_eq!(s.slips(), 1);
     }
