@@ -63,6 +63,17 @@ pub enum RangeUnit {
     Millimetre = 1,
 }
 
+impl RangeUnit {
+    /// The unit of a [`ScanPacket::unit`] byte; `None` for any other value.
+    pub fn from_u8(v: u8) -> Option<Self> {
+        match v {
+            0 => Some(Self::Centimetre),
+            1 => Some(Self::Millimetre),
+            _ => None,
+        }
+    }
+}
+
 /// One complete scan of the LMS291, as the scanner process publishes it.
 ///
 /// Beam `j` (0 ≤ j < `value_count`) points at polar angle

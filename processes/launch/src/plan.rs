@@ -6,6 +6,10 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 use tilt3d_config::{RobotConfig, Validate, Violations, resolve_relative};
 
+/// Every process the launcher can start, by role (the names `extra_args`
+/// and the logs use).
+pub const GROUP_PROCESSES: [&str; 6] = ["sim", "scanner", "turntable", "pose", "mapper", "viz"];
+
 /// Restart policy for a process that died.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -155,10 +159,10 @@ impl LaunchPlan {
             v.positive("healthy_after_s", file.restart.healthy_after_s);
         });
         for name in file.extra_args.keys() {
-            if !["sim", "scanner", "turntable", "pose", "mapper", "viz"].contains(&name.as_str()) {
+            if !GROUP_PROCESSES.contains(&name.as_str()) {
                 v.push(
                     &format!("extra_args.{name}"),
-                    "is not a process of the group (sim, scanner, turntable, pose, mapper, viz)",
+                    format!("is not a process of the group ({})", GROUP_PROCESSES.join(", ")),
                 );
             }
         }

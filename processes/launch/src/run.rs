@@ -20,7 +20,7 @@ pub const ROBOT_PROCESSES: [&str; 4] = ["turntable", "pose", "scanner", "mapper"
 /// Stop order: the data producers first, so the mapper has everything when
 /// it flushes its last scan and writes the export; then the recorder, which
 /// has the mapper's last tile by then; the simulator last.
-const STOP_ORDER: [&str; 6] = ["scanner", "turntable", "pose", "mapper", "viz", "sim"];
+const STOP_ORDER: [&str; crate::plan::GROUP_PROCESSES.len()] = ["scanner", "turntable", "pose", "mapper", "viz", "sim"];
 
 /// Where the workspace binaries are: beside this executable.
 pub fn sibling_binary(name: &str) -> PathBuf {

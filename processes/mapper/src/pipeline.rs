@@ -332,7 +332,7 @@ impl Mapper {
     pub fn process_scan(&mut self, scan: &ScanPacket) -> Option<&ScanReport> {
         self.counters.scans_received += 1;
         let n = usize::from(scan.value_count);
-        if n == 0 || n > MAX_BEAMS || scan.resolution_cdeg == 0 || RangeUnit::try_from_u8(scan.unit).is_none() {
+        if n == 0 || n > MAX_BEAMS || scan.resolution_cdeg == 0 || RangeUnit::from_u8(scan.unit).is_none() {
             self.counters.bad_packets += 1;
             tracing::warn!(seq = scan.seq, value_count = n, unit = scan.unit, "malformed scan packet dropped");
             return None;
@@ -705,20 +705,5 @@ impl Mapper {
             MapperError::Checkpoint(c) => MapperError::CheckpointFile { path: path.to_path_buf(), source: c },
             other => other,
         })
-    }
-}
-
-/// `RangeUnit` from its wire byte.
-trait RangeUnitExt {
-    fn try_from_u8(v: u8) -> Option<RangeUnit>;
-}
-
-impl RangeUnitExt for RangeUnit {
-    fn try_from_u8(v: u8) -> Option<RangeUnit> {
-        match v {
-            0 => Some(RangeUnit::Centimetre),
-            1 => Some(RangeUnit::Millimetre),
-            _ => None,
-        }
     }
 }

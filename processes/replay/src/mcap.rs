@@ -287,11 +287,6 @@ struct Selection {
 }
 
 fn select_scans(rec: &Recording) -> Selection {
-    // First occurrence per scan: the tile published right after that scan.
-    let mut tiles: Vec<(u64, u64)> = Vec::with_capacity(rec.tiles.len());
-    for t in &rec.tiles {
-        tiles.push((t.scan_receive_stamp_ns, t.seq));
-    }
     let mut notes = Vec::new();
     let restarts = rec.tiles.windows(2).filter(|w| w[1].seq <= w[0].seq).count();
     if restarts > 0 {
@@ -306,7 +301,9 @@ fn select_scans(rec: &Recording) -> Selection {
             "{lost} map tile(s) missing from the recording (tile seq gaps): the scans there are all fed"
         ));
     }
-    let mut sorted = tiles.clone();
+    // One tile per scan (by its receive stamp): the lowest seq, the tile
+    // published right after that scan.
+    let mut sorted: Vec<(u64, u64)> = rec.tiles.iter().map(|t| (t.scan_receive_stamp_ns, t.seq)).collect();
     sorted.sort_unstable();
     sorted.dedup_by_key(|t| t.0);
     let first_seq = rec.tiles.first().map(|t| t.seq);
@@ -447,7 +444,7 @@ pub fn replay_mcap(
     } else {
         let clock = rec.clock.unwrap_or(StampClock::IDENTITY);
         let ctx = foxglove::Context::new();
-        let file = tilt3d_viz::Recording::create(&out.join(MCAP_FILE), &ctx, &config_toml, clock, &Default::default())?;
+        let file = tilt3d_viz::Recording::create(&mcap_path(out), &ctx, &config_toml, clock, &Default::default())?;
         let channels = tilt3d_viz::VizChannels::new(&ctx, &cfg, clock)?;
         Some(OutMcap { file, channels, table_next: 0, pose_next: 0, _ctx: ctx })
     };
@@ -478,11 +475,10 @@ pub fn replay_mcap(
         }
         let mut mapped_last_beam_ns = None;
         if let Some(r) = gate.feed_scan(&mut mapper, scan) {
-            let r = r.clone();
             mapped_last_beam_ns = Some(r.last_beam_stamp_ns);
-            recorder.record(&r, None)?;
+            recorder.record(r, None)?;
             if let Some(w) = writer.as_mut() {
-                w.channels.log_scan_report(&r);
+                w.channels.log_scan_report(r);
             }
         }
         report.scans_fed += 1;
@@ -554,8 +550,7 @@ pub fn replay_mcap(
     }
     gate.release_all(&mut mapper);
     if let Some(r) = mapper.flush() {
-        let r = r.clone();
-        recorder.record(&r, None)?;
+        recorder.record(r, None)?;
     }
     report.wall_s = started.elapsed().as_secs_f64();
     report.gate = *gate.counters();

@@ -136,10 +136,9 @@ impl QuerySchedule {
     /// `completion_ns` (a point of the mirror grid), and its request went
     /// out at `request_ns`. Re-aims the next request.
     pub fn completed(&mut self, completion_ns: u64, request_ns: u64, now_ns: u64) {
-        let (anchor, jumped_earlier) = self.track_grid(completion_ns, request_ns);
         // An earlier grid is evidence, not noise (see `track_grid`): follow
         // it in one step rather than by the slew limit.
-        let trusted_jump = jumped_earlier;
+        let (anchor, trusted_jump) = self.track_grid(completion_ns, request_ns);
         let Some(next) = self.next_request_ns else { return };
         if next <= now_ns {
             // The reply overran its cycle: re-align from now in one step.

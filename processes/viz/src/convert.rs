@@ -103,11 +103,7 @@ pub fn range_word_to_m(word: u16, unit: RangeUnit) -> f64 {
 }
 
 fn range_unit(scan: &ScanPacket) -> Result<RangeUnit, ConvertError> {
-    match scan.unit {
-        0 => Ok(RangeUnit::Centimetre),
-        1 => Ok(RangeUnit::Millimetre),
-        unit => Err(ConvertError::RangeUnit { seq: scan.seq, unit }),
-    }
+    RangeUnit::from_u8(scan.unit).ok_or(ConvertError::RangeUnit { seq: scan.seq, unit: scan.unit })
 }
 
 /// Fills `out` (its `ranges` buffer reused) with the scan in the `scanner`

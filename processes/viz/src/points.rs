@@ -95,7 +95,8 @@ impl PointPlacer {
             self.counters.reports_without_scan += 1;
             return None;
         };
-        let unit = if scan.unit == RangeUnit::Millimetre as u8 { RangeUnit::Millimetre } else { RangeUnit::Centimetre };
+        // The mapper drops scans of any other unit byte, so no report names one.
+        let unit = RangeUnit::from_u8(scan.unit).unwrap_or(RangeUnit::Centimetre);
         self.points.clear();
         for (j, &d) in report.decisions().iter().enumerate() {
             if d == BeamDecision::Used as u8 {
