@@ -140,12 +140,18 @@ pub fn fill_verdict(v: &mut FlatnessVerdict, state: StripState, sum: &StripSumma
 pub fn fill_tile(grid: &ElevationGrid, pose: &PlanarPose, tile: &mut GridTile) {
     let half = (TILE_CELLS / 2) as i32;
     let (m, n) = grid.cell_of(pose.x_m, pose.y_m).unwrap_or((0, 0));
-    let (m0, n0) = (m - half, n - half);
-    tile.origin_m = m0;
-    tile.origin_n = n0;
     tile.robot_x_mm = (pose.x_m * 1000.0).round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32;
     tile.robot_y_mm = (pose.y_m * 1000.0).round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32;
     tile.robot_heading_cdeg = (crate::history::wrap_deg(pose.heading_deg) * 100.0).round() as i32;
+    fill_tile_cells(grid, m - half, n - half, tile);
+}
+
+/// The cells of the tile whose first cell is (`m0`, `n0`), and that origin;
+/// the robot fields are left as they are (a replay cuts the tile a recording
+/// holds at that recording's origin).
+pub fn fill_tile_cells(grid: &ElevationGrid, m0: i32, n0: i32, tile: &mut GridTile) {
+    tile.origin_m = m0;
+    tile.origin_n = n0;
     tile.elevation_steps.fill(ELEVATION_UNKNOWN);
     tile.obstacle.fill(OBSTACLE_UNKNOWN);
     let step = grid.config().height_step_m;

@@ -27,7 +27,7 @@ use tilt3d_shared_types::{
 use crate::MapperError;
 use crate::daf::{DafThreshold, DafVerdict, Motion, judge_beam, range_word_to_cm};
 use crate::error_budget::{ErrorInputs, height_error_cm_sc};
-use crate::flatness::{PlanarPose, StripSummary, fill_tile, fill_verdict, judge_strip};
+use crate::flatness::{PlanarPose, StripSummary, fill_tile, fill_tile_cells, fill_verdict, judge_strip};
 use crate::frames::{RigidTransform, robot_to_world_sc, scanner_to_robot_sc};
 use crate::grid::{ElevationGrid, GridScanStats, NearFilter};
 use crate::history::{Cursor, History, PoseAt, PushError, StateMiss, TableAt};
@@ -73,7 +73,9 @@ pub struct ScanReport {
     pub ranges: [u16; MAX_BEAMS],
     /// [`BeamDecision`] as u8 per beam.
     pub decisions: [u8; MAX_BEAMS],
-    /// World point of each used beam, metres; NaN otherwise.
+    /// World point of each used beam, and of each DAF-rejected beam the map
+    /// would have placed (within its range and height band), metres; NaN
+    /// otherwise. The decision says which.
     pub points_world_m: [[f32; 3]; MAX_BEAMS],
     /// Eq. 4–5 height error budget of each used beam, cm; NaN otherwise.
     pub height_error_cm: [f32; MAX_BEAMS],
@@ -546,23 +548,21 @@ impl Mapper {
         match judge_beam(prev_cm, &self.held[cur].cm, next_cm, j, delta) {
             DafVerdict::Accept => {}
             DafVerdict::NoEcho => return BeamDecision::NoEcho,
-            DafVerdict::Reject => return BeamDecision::DafRejected,
+            DafVerdict::Reject => {
+                self.place_rejected(j, rho_cm, &table, &pose);
+                return BeamDecision::DafRejected;
+            }
         }
         if f64::from(rho_cm) > self.max_range_cm {
             self.report.counts.beyond_range += 1;
             return BeamDecision::Unused;
         }
-        let Some((rot, trans)) = self.beam_transform(&table, &pose) else {
+        let Some((p, dir)) = self.beam_point(j, rho_cm, &table, &pose) else {
             self.report.counts.bad_attitude += 1;
             return BeamDecision::Unused;
         };
         let rho_m = f64::from(rho_cm) / 100.0;
         let (sl, cl) = (self.sin_lambda[j], self.cos_lambda[j]);
-        // Eq. 1 then Eq. 2 and 6: u_w = T_w · T_r · (ρ cos λ, ρ sin λ, 0),
-        // as the beam's unit direction times ρ: the grid walks the ray back
-        // for free-space evidence (grid.rs module doc).
-        let dir = rot * Vector3::new(cl, sl, 0.0);
-        let p = dir * rho_m + trans;
         let Some((m, n)) = self.grid.add_beam_cell([p.x, p.y, p.z], [dir.x, dir.y, dir.z], rho_m, stats) else {
             self.report.counts.outside_band += 1;
             return BeamDecision::Unused;
@@ -583,6 +583,38 @@ impl Mapper {
             &self.errors,
         ) as f32;
         BeamDecision::Used
+    }
+
+    /// Eq. 1 then Eq. 2 and 6: u_w = T_w · T_r · (ρ cos λ, ρ sin λ, 0), as
+    /// the world point and the beam's unit direction (the grid walks the ray
+    /// back from the point for free-space evidence, grid.rs module doc).
+    /// `None`: no attitude.
+    fn beam_point(
+        &mut self,
+        j: usize,
+        rho_cm: f32,
+        table: &TableAt,
+        pose: &PoseAt,
+    ) -> Option<(Vector3<f64>, Vector3<f64>)> {
+        let (rot, trans) = self.beam_transform(table, pose)?;
+        let dir = rot * Vector3::new(self.cos_lambda[j], self.sin_lambda[j], 0.0);
+        Some((dir * (f64::from(rho_cm) / 100.0) + trans, dir))
+    }
+
+    /// Where the map would have put a beam the DAF rejected, so the report
+    /// shows what the filter removed (the live view's point cloud, the
+    /// replay's PLY): the used beams' placement and their range and height
+    /// band checks, without touching the grid. NaN stays when it could not
+    /// be placed.
+    fn place_rejected(&mut self, j: usize, rho_cm: f32, table: &TableAt, pose: &PoseAt) {
+        if f64::from(rho_cm) > self.max_range_cm {
+            return;
+        }
+        let Some((p, _)) = self.beam_point(j, rho_cm, table, pose) else { return };
+        let band = self.cfg.grid.min_height_m..=self.cfg.grid.max_height_m;
+        if band.contains(&p.z) {
+            self.report.points_world_m[j] = [p.x as f32, p.y as f32, p.z as f32];
+        }
     }
 
     /// Time-driven forgetting (system.md §9): every `forget_period_s`, −1 on
@@ -670,6 +702,15 @@ impl Mapper {
     /// and `stamp_ns` to the publisher.
     pub fn fill_local_tile_at(&self, pose: &PlanarPose, tile: &mut GridTile) {
         fill_tile(&self.grid, pose, tile);
+        tile.scan_seq = self.last_scan_seq;
+        tile.scan_receive_stamp_ns = self.last_scan_receive_ns;
+    }
+
+    /// Fills the tile whose first cell is (`origin_m`, `origin_n`) (a
+    /// recorded tile's origin, to compare cell by cell); sets the scan
+    /// fields, leaves the robot fields, `seq` and `stamp_ns` to the caller.
+    pub fn fill_tile_at_origin(&self, origin_m: i32, origin_n: i32, tile: &mut GridTile) {
+        fill_tile_cells(&self.grid, origin_m, origin_n, tile);
         tile.scan_seq = self.last_scan_seq;
         tile.scan_receive_stamp_ns = self.last_scan_receive_ns;
     }

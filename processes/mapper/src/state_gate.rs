@@ -21,7 +21,7 @@
 
 use std::collections::VecDeque;
 
-use tilt3d_shared_types::{PoseStamped, ScanPacket, TurntableState};
+use tilt3d_shared_types::{FlatnessVerdict, GridTile, PoseStamped, ScanPacket, TurntableState};
 
 use crate::history::Sample;
 use crate::{Mapper, ScanReport};
@@ -201,6 +201,33 @@ impl StateGate {
 /// bound (≥ 30 ms of margin); the map itself is one scan old anyway (Eq. 10).
 pub fn cut_pose(mapper: &Mapper, mapped_last_beam_ns: Option<u64>) -> Option<crate::PlanarPose> {
     mapped_last_beam_ns.and_then(|t| mapper.pose_at(t)).or_else(|| mapper.latest_pose())
+}
+
+/// The local map tile a cycle publishes after feeding `scan`, cut at `cut`
+/// (from [`cut_pose`]) and marked as completing `scan`. Without a pose the
+/// cells are left as they are: such a tile has no content to trust, live or
+/// replayed. `seq` and `stamp_ns` are the publisher's.
+pub fn fill_cycle_tile(mapper: &Mapper, cut: Option<&crate::PlanarPose>, scan: &ScanPacket, tile: &mut GridTile) {
+    if let Some(p) = cut {
+        mapper.fill_local_tile_at(p, tile);
+    }
+    tile.scan_seq = scan.seq;
+    tile.scan_receive_stamp_ns = scan.host_receive_stamp_ns;
+}
+
+/// The front-strip verdict a cycle publishes: at `cut`, else at the newest
+/// pose (state `Unknown` with none). `scan` is the scan it completes, if any;
+/// `seq` and `stamp_ns` are the publisher's.
+pub fn cycle_verdict(mapper: &Mapper, cut: Option<&crate::PlanarPose>, scan: Option<&ScanPacket>) -> FlatnessVerdict {
+    let mut v = match cut {
+        Some(p) => mapper.front_strip_verdict_at(p),
+        None => mapper.front_strip_verdict(),
+    };
+    if let Some(s) = scan {
+        v.scan_seq = s.seq;
+        v.scan_receive_stamp_ns = s.host_receive_stamp_ns;
+    }
+    v
 }
 
 #[cfg(test)]

@@ -139,6 +139,18 @@ fn an_isolated_spike_is_rejected_and_a_real_10cm_step_is_kept() {
     assert_eq!(spiked.decisions[180], BeamDecision::DafRejected as u8);
     assert_eq!(spiked.decisions[179], BeamDecision::Used as u8);
     assert_eq!(spiked.decisions[181], BeamDecision::Used as u8);
+    // The rejected spike is still placed (for the views of what the DAF
+    // removed): 40 cm out along the same beam that hit the floor one scan
+    // before, so 45 cm short of that floor point and 45·sin 45° cm above it
+    // (the robot moved 1 cm in between). Nothing of it reached the grid.
+    let before = reports.iter().find(|r| r.seq == 29).unwrap();
+    assert_eq!(before.decisions[180], BeamDecision::Used as u8);
+    let (spike, floor) = (spiked.points_world_m[180], before.points_world_m[180]);
+    let gap_m = f64::from(before.ranges[180] - 40) / 100.0;
+    let dist_m = spike.iter().zip(&floor).map(|(a, b)| f64::from(a - b).powi(2)).sum::<f64>().sqrt();
+    assert!((dist_m - gap_m).abs() < 0.02, "spike {spike:?} floor {floor:?}: {dist_m} m apart, {gap_m} m expected");
+    let rise_m = f64::from(spike[2] - floor[2]);
+    assert!((rise_m - gap_m * 45f64.to_radians().sin()).abs() < 0.02, "{rise_m}");
     // Beams on the box top: used, at 10 cm.
     let mut top = 0;
     let mut rejected_top = 0;

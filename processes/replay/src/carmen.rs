@@ -317,7 +317,7 @@ pub fn replay_carmen(
     let period_ns = (opts.scan_period_s * 1e9).round() as u64;
     let table_t = scanner_to_robot(&cfg.mount, 0.0, 0.0);
     let mut steps = Vec::with_capacity(count);
-    let mut recorder = Recorder::new(&cfg.grid);
+    let mut recorder = Recorder::new();
     for (k, s) in scans.iter().enumerate() {
         let at = format!("{origin} line {}", s.line);
         let packet = s.scan_packet(2 * k as u64, T0_NS + k as u64 * period_ns).ok_or_else(|| ReplayError::Input {

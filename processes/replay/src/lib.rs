@@ -27,7 +27,7 @@
 
 use std::path::{Path, PathBuf};
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::Matrix3;
 use tilt3d_mapper::datasets::DatasetError;
 use tilt3d_mapper::frames::RigidTransform;
 use tilt3d_mapper::{BeamDecision, BeamLog, Mapper, MapperCounters, MapperError, ScanReport};
@@ -108,7 +108,7 @@ pub fn eq6_angles_deg(r: &Matrix3<f64>) -> Option<(f64, f64, f64)> {
 
 /// One scan as the replay feeds it: the states bracketing it, the packet,
 /// and the scanner → world transform those states give (Eq. 2 ∘ Eq. 6; the
-/// states are constant over a replayed scan), for the PLY's rejected points.
+/// states are constant over a replayed scan).
 #[derive(Debug, Clone)]
 pub(crate) struct Step {
     pub turntable: [TurntableState; 2],
@@ -135,7 +135,7 @@ pub(crate) fn drive(
             message: format!("the mapper reported scan seq {} that was never fed", report.seq),
         })?;
         after(mapper, &report, step);
-        recorder.record(&report, Some(step))
+        recorder.record(&report)
     };
     for (k, step) in steps.iter().enumerate() {
         let push_err = |what: &str, e: tilt3d_mapper::PushError| ReplayError::Input {
@@ -166,25 +166,13 @@ pub(crate) struct Recorder {
     beams: BeamLog,
     ply: Vec<ply::PlyPoint>,
     path: Vec<f32>,
-    max_range_cm: f64,
-    height_band_m: (f64, f64),
     accepted: usize,
     rejected: usize,
 }
 
 impl Recorder {
-    /// `grid` bounds the rejected points written to the PLY to the map's
-    /// range and height band.
-    pub fn new(grid: &tilt3d_config::GridConfig) -> Self {
-        Self {
-            beams: BeamLog::new(),
-            ply: Vec::new(),
-            path: Vec::new(),
-            max_range_cm: grid.max_range_m * 100.0,
-            height_band_m: (grid.min_height_m, grid.max_height_m),
-            accepted: 0,
-            rejected: 0,
-        }
+    pub fn new() -> Self {
+        Self { beams: BeamLog::new(), ply: Vec::new(), path: Vec::new(), accepted: 0, rejected: 0 }
     }
 
     /// The robot path drawn on the PNG (x_m, y_m, heading_deg per entry).
@@ -192,32 +180,24 @@ impl Recorder {
         self.path.extend([x_m as f32, y_m as f32, heading_deg as f32]);
     }
 
-    /// Keeps a report's beams; the DAF-rejected points need the scan's
-    /// `step` (without it only the accepted points go to the PLY).
-    pub(crate) fn record(&mut self, r: &ScanReport, step: Option<&Step>) -> Result<(), ReplayError> {
+    /// Keeps a report's beams, and for the PLY its accepted points and the
+    /// DAF-rejected ones the mapper placed (within the map's range and height
+    /// band, `ScanReport::points_world_m`).
+    pub(crate) fn record(&mut self, r: &ScanReport) -> Result<(), ReplayError> {
         self.beams.push(r)?;
-        for j in 0..r.value_count {
-            let d = r.decisions[j];
-            if d == BeamDecision::Used as u8 {
-                self.ply.push(ply::PlyPoint { xyz_m: r.points_world_m[j], decision: d });
-                self.accepted += 1;
-            } else if d == BeamDecision::DafRejected as u8
-                && let Some(step) = step
-            {
-                // The point the map would have used: same range, same beam
-                // angle, same transform; only within the map's range and
-                // height band (the checks the mapper makes after the DAF).
-                let rho_cm = f64::from(tilt3d_mapper::daf::range_word_to_cm(r.ranges[j], step.scan.unit == 1));
-                if rho_cm.is_nan() || rho_cm > self.max_range_cm {
-                    continue;
-                }
-                let p = beam_point(&step.scanner_to_world, &step.scan, j, rho_cm / 100.0);
-                if !(self.height_band_m.0..=self.height_band_m.1).contains(&p.z) {
-                    continue;
-                }
-                self.ply.push(ply::PlyPoint { xyz_m: [p.x as f32, p.y as f32, p.z as f32], decision: d });
-                self.rejected += 1;
+        for (j, &d) in r.decisions().iter().enumerate() {
+            let xyz_m = r.points_world_m[j];
+            if !xyz_m.iter().all(|c| c.is_finite()) {
+                continue;
             }
+            if d == BeamDecision::Used as u8 {
+                self.accepted += 1;
+            } else if d == BeamDecision::DafRejected as u8 {
+                self.rejected += 1;
+            } else {
+                continue;
+            }
+            self.ply.push(ply::PlyPoint { xyz_m, decision: d });
         }
         Ok(())
     }
@@ -283,13 +263,6 @@ impl Recorder {
         );
         Ok(summary)
     }
-}
-
-/// Eq. 1 then the scan's scanner → world transform: the world point of beam
-/// `j` at `range_m`.
-pub(crate) fn beam_point(t: &RigidTransform, scan: &ScanPacket, j: usize, range_m: f64) -> Vector3<f64> {
-    let lambda = scan.beam_angle_deg(j).to_radians();
-    t.apply(&tilt3d_mapper::frames::scan_plane_point(range_m, lambda))
 }
 
 #[cfg(test)]

@@ -49,11 +49,11 @@ use std::path::{Path, PathBuf};
 use ::mcap::records::Record;
 use tilt3d_config::RobotConfig;
 use tilt3d_mapper::Mapper;
-use tilt3d_mapper::state_gate::{GateCounters, StateGate, cut_pose};
+use tilt3d_mapper::state_gate::{GateCounters, StateGate, cut_pose, cycle_verdict, fill_cycle_tile};
 use tilt3d_shared_types::recording::{
     CONFIG_METADATA_NAME, CONFIG_METADATA_TOML_KEY, RAW_ENCODING, RAW_MAP_TILE_TOPIC, RAW_SCAN_TOPIC,
 };
-use tilt3d_shared_types::{FlatnessVerdict, GridTile, PoseStamped, ScanPacket, TILE_CELLS, TurntableState};
+use tilt3d_shared_types::{FlatnessVerdict, GridTile, PoseStamped, ScanPacket, TurntableState};
 use tilt3d_viz::StampClock;
 use tilt3d_viz::raw::{RawWire, decode};
 use tilt3d_viz::recording::{CLOCK_METADATA_NAME, CLOCK_METADATA_OFFSET_KEY};
@@ -349,19 +349,6 @@ fn select_scans(rec: &Recording) -> Selection {
     Selection { feed, not_mapped_live, notes }
 }
 
-/// The replay's tile cut at `recorded`'s origin: a pose at the centre of
-/// the tile's middle cell gives the same origin (flatness::fill_tile).
-fn tile_at_origin(mapper: &Mapper, recorded: &GridTile, out: &mut GridTile) {
-    let half = (TILE_CELLS / 2) as i32;
-    let cell_m = mapper.config().grid.cell_m;
-    let pose = tilt3d_mapper::PlanarPose {
-        x_m: (f64::from(recorded.origin_m + half) + 0.5) * cell_m,
-        y_m: (f64::from(recorded.origin_n + half) + 0.5) * cell_m,
-        heading_deg: 0.0,
-    };
-    mapper.fill_local_tile_at(&pose, out);
-}
-
 fn same_verdict(a: &FlatnessVerdict, b: &FlatnessVerdict) -> bool {
     a.state == b.state
         && a.degraded == b.degraded
@@ -449,7 +436,7 @@ pub fn replay_mcap(
         Some(OutMcap { file, channels, table_next: 0, pose_next: 0, _ctx: ctx })
     };
 
-    let mut recorder = Recorder::new(&cfg.grid);
+    let mut recorder = Recorder::new();
     let total = sel.feed.iter().filter(|&&f| f).count();
     let mut cmp = Comparison { tiles_recorded: rec.tiles.len(), ..Comparison::default() };
     let mut replay_tile: Box<GridTile> = Box::new(bytemuck::Zeroable::zeroed());
@@ -476,7 +463,7 @@ pub fn replay_mcap(
         let mut mapped_last_beam_ns = None;
         if let Some(r) = gate.feed_scan(&mut mapper, scan) {
             mapped_last_beam_ns = Some(r.last_beam_stamp_ns);
-            recorder.record(r, None)?;
+            recorder.record(r)?;
             if let Some(w) = writer.as_mut() {
                 w.channels.log_scan_report(r);
             }
@@ -490,19 +477,10 @@ pub fn replay_mcap(
         // What the live node published after this scan, from the replay.
         let cut = cut_pose(&mapper, mapped_last_beam_ns);
         let has_pose = cut.is_some();
-        if let Some(p) = &cut {
-            mapper.fill_local_tile_at(p, &mut replay_tile);
-        }
+        fill_cycle_tile(&mapper, cut.as_ref(), scan, &mut replay_tile);
         replay_tile.seq = tile_seq;
-        replay_tile.scan_seq = scan.seq;
-        replay_tile.scan_receive_stamp_ns = key;
-        let mut v = match &cut {
-            Some(p) => mapper.front_strip_verdict_at(p),
-            None => mapper.front_strip_verdict(),
-        };
+        let mut v = cycle_verdict(&mapper, cut.as_ref(), Some(scan));
         v.seq = verdict_seq;
-        v.scan_seq = scan.seq;
-        v.scan_receive_stamp_ns = key;
         tile_seq += 1;
         verdict_seq += 1;
 
@@ -510,7 +488,7 @@ pub fn replay_mcap(
         if let Some(t) = tiles.get(&key).filter(|_| has_pose) {
             replay_tile.stamp_ns = t.stamp_ns;
             cmp.tiles_compared += 1;
-            tile_at_origin(&mapper, t, &mut cut_tile);
+            mapper.fill_tile_at_origin(t.origin_m, t.origin_n, &mut cut_tile);
             let differing = cut_tile
                 .elevation_steps
                 .iter()
@@ -550,7 +528,7 @@ pub fn replay_mcap(
     }
     gate.release_all(&mut mapper);
     if let Some(r) = mapper.flush() {
-        recorder.record(r, None)?;
+        recorder.record(r)?;
     }
     report.wall_s = started.elapsed().as_secs_f64();
     report.gate = *gate.counters();

@@ -150,7 +150,7 @@ pub fn replay_3dtk(
             Step { turntable: s.turntable, pose, scan: s.scan, scanner_to_world: robot_to_world_t.compose(&table) }
         })
         .collect();
-    let mut recorder = Recorder::new(&cfg.grid);
+    let mut recorder = Recorder::new();
     recorder.push_path(t.x, t.y, heading_deg);
     let ranges_origin = files.ranges.display().to_string();
     drive(&mut mapper, &steps, &ranges_origin, |seq| seq as usize, &mut recorder, |_, _, _| {}, progress)?;

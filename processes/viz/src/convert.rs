@@ -22,8 +22,8 @@ use nalgebra::{Matrix3, Rotation3, UnitQuaternion};
 use tilt3d_config::{GridConfig, MountConfig};
 use tilt3d_mapper::frames::{RigidTransform, WorldPose, robot_to_world};
 use tilt3d_shared_types::{
-    ELEVATION_UNKNOWN, FlatnessVerdict, GridTile, NO_ECHO_MIN, NO_ECHO_OUT_OF_RANGE, OBSTACLE_UNKNOWN, PoseStamped,
-    RangeUnit, ScanPacket, StripState, TILE_CELLS, TurntableState,
+    ELEVATION_UNKNOWN, FlatnessVerdict, GridTile, MAX_BEAMS, NO_ECHO_MIN, NO_ECHO_OUT_OF_RANGE, OBSTACLE_UNKNOWN,
+    PoseStamped, RangeUnit, ScanPacket, StripState, TILE_CELLS, TurntableState,
 };
 
 /// Frame names of the transform tree.
@@ -290,14 +290,18 @@ pub fn decision_colour(decision: u8) -> [u8; 4] {
 /// A point cloud in the `world` frame from (point, decision) pairs, coloured
 /// by [`decision_colour`]; the `decision` field keeps the code of
 /// `beams_decision.npy` (interfaces.md).
-pub fn decision_cloud(points: &[([f32; 3], u8)], stamp_ns: u64, clock: &StampClock) -> PointCloud {
-    let mut data = Vec::with_capacity(points.len() * POINT_STRIDE);
+pub fn decision_cloud(
+    points: impl IntoIterator<Item = ([f32; 3], u8)>,
+    stamp_ns: u64,
+    clock: &StampClock,
+) -> PointCloud {
+    let mut data = Vec::with_capacity(MAX_BEAMS * POINT_STRIDE);
     for (p, d) in points {
         for c in p {
             data.extend_from_slice(&c.to_le_bytes());
         }
-        data.extend_from_slice(&decision_colour(*d));
-        data.push(*d);
+        data.extend_from_slice(&decision_colour(d));
+        data.push(d);
     }
     PointCloud {
         timestamp: Some(clock.timestamp(stamp_ns)),
@@ -323,7 +327,7 @@ mod tests {
     use super::*;
     use bytemuck::Zeroable;
     use tilt3d_mapper::frames::{scan_plane_point, scanner_to_robot};
-    use tilt3d_shared_types::{MAX_BEAMS, NO_ECHO_DAZZLE, NO_ECHO_INVALID};
+    use tilt3d_shared_types::{NO_ECHO_DAZZLE, NO_ECHO_INVALID};
 
     fn scan_100deg() -> ScanPacket {
         let mut s = ScanPacket::zeroed();
@@ -524,7 +528,7 @@ mod tests {
 
     #[test]
     fn decision_cloud_packs_points_and_colours() {
-        let pc = decision_cloud(&[([1.0, 2.0, 0.5], 0), ([-1.0, 0.0, 0.25], 2)], 5, &StampClock::IDENTITY);
+        let pc = decision_cloud([([1.0, 2.0, 0.5], 0), ([-1.0, 0.0, 0.25], 2)], 5, &StampClock::IDENTITY);
         assert_eq!(pc.data.len(), 2 * POINT_STRIDE);
         assert_eq!(pc.point_stride as usize, POINT_STRIDE);
         let f = |i: usize, off: usize| f32::from_le_bytes(pc.data[i * POINT_STRIDE + off..][..4].try_into().unwrap());

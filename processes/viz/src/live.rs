@@ -6,9 +6,11 @@
 //! mapper does, instead of waking 300 times a second), with a timeout so the
 //! heartbeat and the shutdown check run when the group is quiet. The DAF
 //! decisions for the point cloud come from a [`Mapper`] of its own run on
-//! the same inputs (the mapper process publishes only tiles and verdicts):
-//! the mapping core is pure and deterministic, so it decides what the
-//! mapper decided.
+//! the same inputs (the mapper process publishes only tiles and verdicts),
+//! fed through a [`StateGate`] as the mapper process feeds its own: the
+//! mapping core is pure and deterministic, and the gate makes its result a
+//! function of the samples' stamps, not of when they arrived, so it decides
+//! what the mapper decided.
 //!
 //! Losses are counted, never silent: a gap in a stream's `seq` is messages
 //! that left the subscriber's queue before viz drained it (safe overflow,
@@ -22,6 +24,7 @@ use tilt3d_common::heartbeat::HeartbeatPublisher;
 use tilt3d_common::ipc::{Ipc, IpcError};
 use tilt3d_config::RobotConfig;
 use tilt3d_mapper::Mapper;
+use tilt3d_mapper::state_gate::StateGate;
 use tilt3d_shared_types::{FlatnessVerdict, GridTile, PoseStamped, ScanPacket, TurntableState, services};
 
 use crate::recording::VizChannels;
@@ -73,6 +76,7 @@ pub fn run(
     let tiles = ipc.consumer::<GridTile>(services::MAP_TILE)?;
     let verdicts = ipc.consumer::<FlatnessVerdict>(services::FLATNESS)?;
     let mut heartbeat = HeartbeatPublisher::new(&ipc)?;
+    let mut gate = StateGate::default();
     let mut mapper = match Mapper::new(cfg) {
         Ok(m) => Some(m),
         Err(e) => {
@@ -118,26 +122,26 @@ pub fn run(
         }
         let _ = (table.take_events(), poses.take_events());
 
-        // States first, as the mapper does: the scans' beams are then inside the histories.
+        // States first, as the mapper does: the gate then holds every sample a scan's bound covers.
         table.drain(|s| {
             c.table.see(s.seq);
             channels.log_turntable(s);
             if let Some(m) = mapper.as_mut() {
-                let _ = m.push_turntable(s);
+                gate.queue_turntable(m, s);
             }
         })?;
         poses.drain(|p| {
             c.poses.see(p.seq);
             channels.log_pose(p);
             if let Some(m) = mapper.as_mut() {
-                let _ = m.push_pose(p);
+                gate.queue_pose(m, p);
             }
         })?;
         scans.drain(|s| {
             c.scans.see(s.seq);
             channels.log_scan(s);
             if let Some(m) = mapper.as_mut()
-                && let Some(report) = m.process_scan(s)
+                && let Some(report) = gate.feed_scan(m, s)
             {
                 channels.log_scan_report(report);
             }
@@ -166,11 +170,14 @@ pub fn run(
             ("bad_scans", k.bad_scans),
             ("bad_poses", k.bad_poses),
             ("bad_table", k.bad_table_states),
-            ("unplaced_beams", k.placer.rejected_unplaced),
+            ("late_samples", gate.counters().late_samples),
             ("producer_restarts", c.scans.restarts + c.tiles.restarts),
             ("ws_clients", client_count() as u64),
             ("uptime_s", started.elapsed().as_secs()),
         ])?;
+    }
+    if let Some(m) = mapper.as_mut() {
+        gate.release_all(m);
     }
     if let Some(m) = mapper.as_mut()
         && let Some(report) = m.flush()

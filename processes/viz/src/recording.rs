@@ -35,7 +35,7 @@ use tilt3d_shared_types::recording::{CONFIG_METADATA_NAME, CONFIG_METADATA_TOML_
 use tilt3d_shared_types::{FlatnessVerdict, GridTile, PoseStamped, ScanPacket, TurntableState};
 
 use crate::convert::{self, StampClock};
-use crate::points::{PlacerCounters, PointPlacer};
+use crate::points;
 use crate::raw::RawWire;
 
 /// Topics of the Foxglove-schema channels.
@@ -102,7 +102,6 @@ pub struct ChannelCounters {
     pub bad_poses: u64,
     /// Turntable states with a non-finite angle: raw kept, no transform.
     pub bad_table_states: u64,
-    pub placer: PlacerCounters,
 }
 
 fn raw_channel<T: RawWire>(ctx: &Arc<Context>) -> Result<Arc<RawChannel>, VizError> {
@@ -131,7 +130,6 @@ pub struct VizChannels {
     raw_pose: Arc<RawChannel>,
     raw_tile: Arc<RawChannel>,
     raw_flatness: Arc<RawChannel>,
-    placer: PointPlacer,
     laser: LaserScan,
     counters: ChannelCounters,
 }
@@ -161,7 +159,6 @@ impl VizChannels {
             raw_pose: raw_channel::<PoseStamped>(ctx)?,
             raw_tile: raw_channel::<GridTile>(ctx)?,
             raw_flatness: raw_channel::<FlatnessVerdict>(ctx)?,
-            placer: PointPlacer::new(cfg),
             laser: LaserScan::default(),
             counters: ChannelCounters::default(),
         })
@@ -172,7 +169,7 @@ impl VizChannels {
     }
 
     pub fn counters(&self) -> ChannelCounters {
-        ChannelCounters { placer: *self.placer.counters(), ..self.counters }
+        self.counters
     }
 
     fn at(&self, stamp_ns: u64) -> PartialMetadata {
@@ -184,7 +181,6 @@ impl VizChannels {
         let meta = self.at(s.host_receive_stamp_ns);
         self.raw_scan.log_with_meta(bytemuck::bytes_of(s), meta);
         self.counters.scans += 1;
-        self.placer.remember_scan(s);
         match convert::fill_laser_scan(s, &self.clock, &mut self.laser) {
             Ok(()) => self.scan.log_with_meta(&self.laser, meta),
             Err(e) => {
@@ -199,7 +195,6 @@ impl VizChannels {
         let meta = self.at(s.stamp_ns);
         self.raw_table.log_with_meta(bytemuck::bytes_of(s), meta);
         self.counters.turntable_states += 1;
-        self.placer.push_turntable(s);
         match convert::table_transforms(s, &self.mount, &self.clock) {
             Ok(t) => self.tf.log_with_meta(&FrameTransforms { transforms: t.to_vec() }, meta),
             Err(e) => {
@@ -214,7 +209,6 @@ impl VizChannels {
         let meta = self.at(p.stamp_ns);
         self.raw_pose.log_with_meta(bytemuck::bytes_of(p), meta);
         self.counters.poses += 1;
-        self.placer.push_pose(p);
         match convert::pose_transform(p, &self.clock) {
             Ok(t) => self.tf.log_with_meta(&FrameTransforms { transforms: vec![t] }, meta),
             Err(e) => {
@@ -248,21 +242,14 @@ impl VizChannels {
     }
 
     /// A mapper report (scan i, delivered with scan i+1): its accepted and
-    /// DAF-rejected points, logged at the scan's last beam. The scan must
-    /// have gone through [`Self::log_scan`] and the states through
-    /// [`Self::log_turntable`] / [`Self::log_pose`] (the rejected beams are
-    /// placed with them).
+    /// DAF-rejected points, logged at the scan's last beam.
     pub fn log_scan_report(&mut self, r: &ScanReport) {
         if !self.points.has_sinks() {
             return;
         }
-        let clock = self.clock;
-        let meta = self.at(r.last_beam_stamp_ns);
-        if let Some(pts) = self.placer.place(r) {
-            let cloud = convert::decision_cloud(pts, r.last_beam_stamp_ns, &clock);
-            self.points.log_with_meta(&cloud, meta);
-            self.counters.point_clouds += 1;
-        }
+        let cloud = convert::decision_cloud(points::decision_points(r), r.last_beam_stamp_ns, &self.clock);
+        self.points.log_with_meta(&cloud, self.at(r.last_beam_stamp_ns));
+        self.counters.point_clouds += 1;
     }
 }
 

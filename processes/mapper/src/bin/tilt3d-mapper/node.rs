@@ -21,7 +21,7 @@ use tilt3d_common::config::RobotConfig;
 use tilt3d_common::heartbeat::HeartbeatPublisher;
 use tilt3d_common::ipc::Ipc;
 use tilt3d_common::stats::LatencyHistogram;
-use tilt3d_mapper::state_gate::{GateCounters, StateGate, cut_pose};
+use tilt3d_mapper::state_gate::{GateCounters, StateGate, cut_pose, cycle_verdict, fill_cycle_tile};
 use tilt3d_mapper::{BeamLog, Mapper};
 use tilt3d_shared_types::{FlatnessVerdict, GridTile, PoseStamped, ScanPacket, TurntableState, services};
 
@@ -214,8 +214,8 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
             };
             let cut = cut_pose(&mapper, report_stamp_ns);
             tiles.publish_with(|t| {
-                if let Some(p) = &cut {
-                    mapper.fill_local_tile_at(p, t);
+                fill_cycle_tile(&mapper, cut.as_ref(), scan, t);
+                if cut.is_some() {
                     tile_known =
                         t.elevation_steps.iter().filter(|&&e| e != tilt3d_shared_types::ELEVATION_UNKNOWN).count()
                             as u64;
@@ -223,18 +223,10 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
                 }
                 t.seq = tile_seq;
                 t.stamp_ns = monotonic_ns();
-                // The tile completes the scan that just arrived (its receive stamp).
-                t.scan_seq = scan.seq;
-                t.scan_receive_stamp_ns = scan.host_receive_stamp_ns;
             })?;
             tile_seq += 1;
-            let mut v = match &cut {
-                Some(p) => mapper.front_strip_verdict_at(p),
-                None => mapper.front_strip_verdict(),
-            };
+            let mut v = cycle_verdict(&mapper, cut.as_ref(), Some(scan));
             v.seq = verdict_seq;
-            v.scan_seq = scan.seq;
-            v.scan_receive_stamp_ns = scan.host_receive_stamp_ns;
             v.stamp_ns = monotonic_ns();
             verdicts.publish(&v)?;
             verdict_seq += 1;
@@ -245,10 +237,7 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
             // No scan: navigation still gets a verdict every deadline (it
             // reads "unknown" for ground it has no data for), at the newest
             // pose received, which stays queued for the next scan.
-            let mut v = match gate.newest_pose() {
-                Some(p) => mapper.front_strip_verdict_at(&p),
-                None => mapper.front_strip_verdict(),
-            };
+            let mut v = cycle_verdict(&mapper, gate.newest_pose().as_ref(), None);
             v.seq = verdict_seq;
             v.stamp_ns = monotonic_ns();
             verdicts.publish(&v)?;
