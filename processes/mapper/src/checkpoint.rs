@@ -1,13 +1,21 @@
 //! Versioned checkpoint of the sparse grid: the stored layers (cell height,
-//! observation count, obstacle memory) of every chunk that holds any; the
-//! derived layers (median, Eq. 12 sums, smoothed heights) are rebuilt on
-//! load, so a checkpoint cannot carry inconsistent sums.
+//! observation count, obstacle memory, pending lower height) of every chunk
+//! that holds any; the derived layers (median, Eq. 12 sums, smoothed
+//! heights, the masks of where rays are walked) are rebuilt on load, so a
+//! checkpoint cannot carry inconsistent sums.
 //!
 //! Layout (little-endian):
-//! `b"T3DMAPCK"`, version u32 (= 1), cell_m f64, height_step_m f64,
+//! `b"T3DMAPCK"`, version u32 (= 2), cell_m f64, height_step_m f64,
 //! chunk_side u32, chunk_count u32, then per chunk cm i32, cn i32,
-//! side² × f32 heights (NaN unknown), side² × u8 counts, side² × i8 memory;
-//! finally an FNV-1a 64 checksum of everything before it.
+//! side² × f32 heights (NaN unknown), side² × u8 counts, side² × i8 memory,
+//! side² × f32 pending heights (NaN none); finally an FNV-1a 64 checksum of
+//! everything before it.
+//!
+//! Why the pending heights: a cell keeps the top of what stood there until a
+//! ray proves free space below it, and then drops to the lower height seen
+//! meanwhile (grid.rs module doc). Without them a restarted mapper would
+//! keep an obstacle that left before the restart until its cell is observed
+//! again. Version 1 files (no pending layer) still load, with none pending.
 
 use std::io::Write;
 use std::path::Path;
@@ -16,7 +24,9 @@ use crate::MapperError;
 use crate::grid::ElevationGrid;
 
 const MAGIC: &[u8; 8] = b"T3DMAPCK";
-pub const CHECKPOINT_VERSION: u32 = 1;
+pub const CHECKPOINT_VERSION: u32 = 2;
+/// The oldest version this build reads (1: no pending layer).
+const OLDEST_VERSION: u32 = 1;
 const HEADER_BYTES: usize = 8 + 4 + 8 + 8 + 4 + 4;
 
 /// Why a checkpoint could not be read.
@@ -54,7 +64,7 @@ pub fn encode(grid: &ElevationGrid) -> Vec<u8> {
         .iter()
         .filter(|c| c.est.iter().any(|v| !v.is_nan()) || c.obstacle.iter().any(|&o| o >= 0))
         .collect();
-    let mut out = Vec::with_capacity(HEADER_BYTES + chunks.len() * (8 + cells * 6) + 8);
+    let mut out = Vec::with_capacity(HEADER_BYTES + chunks.len() * (8 + cells * 10) + 8);
     out.extend_from_slice(MAGIC);
     out.extend_from_slice(&CHECKPOINT_VERSION.to_le_bytes());
     out.extend_from_slice(&grid.cell_m().to_le_bytes());
@@ -69,6 +79,9 @@ pub fn encode(grid: &ElevationGrid) -> Vec<u8> {
         }
         out.extend_from_slice(&c.n_obs);
         out.extend_from_slice(bytemuck::cast_slice(&c.obstacle));
+        for v in c.pending.iter() {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
     }
     let sum = fnv1a(&out);
     out.extend_from_slice(&sum.to_le_bytes());
@@ -97,16 +110,17 @@ pub fn decode_into(bytes: &[u8], grid: &mut ElevationGrid) -> Result<(), Checkpo
         return Err(CheckpointError::Truncated { expected: HEADER_BYTES + 8, got: bytes.len() });
     }
     let version = u32_at(bytes, 8);
-    if version != CHECKPOINT_VERSION {
+    if !(OLDEST_VERSION..=CHECKPOINT_VERSION).contains(&version) {
         return Err(CheckpointError::Version { found: version });
     }
+    let has_pending = version >= 2;
     if bytes.len() < HEADER_BYTES + 8 {
         return Err(CheckpointError::Truncated { expected: HEADER_BYTES + 8, got: bytes.len() });
     }
     let side = u32_at(bytes, 28) as usize;
     let count = u32_at(bytes, 32) as usize;
     let cells = side.saturating_mul(side);
-    let per_chunk = 8usize.saturating_add(cells.saturating_mul(6));
+    let per_chunk = 8usize.saturating_add(cells.saturating_mul(if has_pending { 10 } else { 6 }));
     let expected = HEADER_BYTES.saturating_add(count.saturating_mul(per_chunk)).saturating_add(8);
     if bytes.len() < expected {
         return Err(CheckpointError::Truncated { expected, got: bytes.len() });
@@ -145,19 +159,27 @@ pub fn decode_into(bytes: &[u8], grid: &mut ElevationGrid) -> Result<(), Checkpo
     }
     let mut at = HEADER_BYTES;
     let mut est = vec![0f32; cells];
+    let mut pending = vec![f32::NAN; cells];
+    let read_f32s = |at: usize, out: &mut [f32]| {
+        for (k, v) in out.iter_mut().enumerate() {
+            *v = f32::from_le_bytes(bytes[at + 4 * k..at + 4 * k + 4].try_into().expect("4 bytes"));
+        }
+    };
     for _ in 0..count {
         let cm = u32_at(bytes, at) as i32;
         let cn = u32_at(bytes, at + 4) as i32;
         at += 8;
-        for (k, v) in est.iter_mut().enumerate() {
-            *v = f32::from_le_bytes(bytes[at + 4 * k..at + 4 * k + 4].try_into().expect("4 bytes"));
-        }
+        read_f32s(at, &mut est);
         at += 4 * cells;
         let n_obs = &bytes[at..at + cells];
         at += cells;
         let obstacle: &[i8] = bytemuck::cast_slice(&bytes[at..at + cells]);
         at += cells;
-        grid.restore_chunk(cm, cn, &est, n_obs, obstacle);
+        if has_pending {
+            read_f32s(at, &mut pending);
+            at += 4 * cells;
+        }
+        grid.restore_chunk(cm, cn, &est, n_obs, obstacle, &pending);
     }
     grid.rebuild_derived();
     Ok(())
@@ -177,4 +199,44 @@ pub fn save(grid: &ElevationGrid, path: &Path) -> Result<(), MapperError> {
     std::fs::rename(&tmp, path).map_err(io(path))?;
     tracing::info!(path = %path.display(), bytes = bytes.len(), chunks = grid.chunk_count(), "map checkpoint written");
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tilt3d_config::{FlatnessConfig, GridConfig, SmoothingConfig};
+
+    fn grid() -> ElevationGrid {
+        ElevationGrid::new(&GridConfig::default(), &SmoothingConfig::default(), &FlatnessConfig::default(), 401)
+    }
+
+    #[test]
+    fn a_version_1_file_loads_with_nothing_pending() {
+        let mut g = grid();
+        let mut st = crate::grid::GridScanStats::default();
+        g.begin_scan();
+        for k in 0..50 {
+            g.add_point(f64::from(k) * 0.03, 0.0, 0.01 * f64::from(k % 7), &mut st);
+        }
+        g.end_scan(None, &mut st);
+        let v2 = encode(&g);
+        // The same map written by version 1: no pending layer per chunk.
+        let cells = (g.chunk_side() * g.chunk_side()) as usize;
+        let count = u32_at(&v2, 32) as usize;
+        let mut v1 = v2[..HEADER_BYTES].to_vec();
+        v1[8..12].copy_from_slice(&1u32.to_le_bytes());
+        for k in 0..count {
+            let at = HEADER_BYTES + k * (8 + 10 * cells);
+            v1.extend_from_slice(&v2[at..at + 8 + 6 * cells]);
+        }
+        let sum = fnv1a(&v1);
+        v1.extend_from_slice(&sum.to_le_bytes());
+        let mut back = grid();
+        decode_into(&v1, &mut back).unwrap();
+        for k in 0..50 {
+            assert_eq!(back.raw_m(k, 0), g.raw_m(k, 0), "cell {k}");
+        }
+        // And it is what this build writes back, now as version 2.
+        assert_eq!(encode(&back), v2);
+    }
 }

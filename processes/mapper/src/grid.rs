@@ -1381,13 +1381,22 @@ impl ElevationGrid {
 
     /// Restores one chunk's stored layers (checkpoint load); derived layers
     /// are rebuilt by [`Self::rebuild_derived`].
-    pub(crate) fn restore_chunk(&mut self, cm: i32, cn: i32, est: &[f32], n_obs: &[u8], obstacle: &[i8]) {
+    pub(crate) fn restore_chunk(
+        &mut self,
+        cm: i32,
+        cn: i32,
+        est: &[f32],
+        n_obs: &[u8],
+        obstacle: &[i8],
+        pending: &[f32],
+    ) {
         let mut st = GridScanStats::default();
         let ci = self.chunk_index_or_alloc(cm, cn, &mut st);
         let c = &mut self.chunks[ci];
         c.est.copy_from_slice(est);
         c.n_obs.copy_from_slice(n_obs);
         c.obstacle.copy_from_slice(obstacle);
+        c.pending.copy_from_slice(pending);
     }
 
     /// Recomputes median, sums and smoothed heights of the whole grid from
@@ -1432,6 +1441,23 @@ impl ElevationGrid {
         for (c, o) in self.chunks.iter_mut().zip(saved) {
             // Chunks allocated by the rebuild's sums have no stored memory.
             c.obstacle.copy_from_slice(&o);
+        }
+        // Rays are walked only near pending heights (module doc): the
+        // restored ones count as set now.
+        let pending: Vec<(i32, i32)> = self
+            .chunks
+            .iter()
+            .flat_map(|c| {
+                let (shift, side) = (self.shift, self.side);
+                c.pending
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, p)| !p.is_nan())
+                    .map(move |(l, _)| ((c.cm << shift) + l as i32 / side, (c.cn << shift) + l as i32 % side))
+            })
+            .collect();
+        for (m, n) in pending {
+            self.mark_hot(m, n);
         }
     }
 }
@@ -1834,6 +1860,37 @@ mod tests {
         let st = beams(&mut g, [-1.0, 0.015, 0.6], &[(0.015, 0.015, 0.0), (0.05, 0.015, 0.0)]);
         assert_eq!(st.lowered_on_free_space, 1, "{st:?}");
         assert!(g.raw_m(0, 0).unwrap().abs() < 1e-6, "{:?}", g.raw_m(0, 0));
+    }
+
+    #[test]
+    fn a_checkpoint_keeps_the_pending_heights_so_a_restart_still_clears_a_left_obstacle() {
+        let mut live = grid();
+        object_on_floor(&mut live);
+        // The object left: the floor is seen in its 16 cells (pending, for
+        // want of free-space evidence), then the mapper restarts.
+        let floor_in: Vec<_> = (0..4)
+            .flat_map(|m| (0..4).map(move |n| ((f64::from(m) + 0.5) * 0.03, (f64::from(n) + 0.5) * 0.03, 0.0)))
+            .collect();
+        assert_eq!(scan(&mut live, &floor_in).lowering_deferred, 16);
+        let mut restored = grid();
+        crate::checkpoint::decode_into(&crate::checkpoint::encode(&live), &mut restored).unwrap();
+        // Rays from a scanner 0.6 m up, 1 m before it, to the floor just
+        // beyond the object cross its cells low: free space. Only the
+        // pending heights say what to lower them to.
+        let beyond: Vec<_> = (0..4)
+            .flat_map(|k| (0..4).map(move |n| (0.13 + f64::from(k) * 0.02, (f64::from(n) + 0.5) * 0.03, 0.0)))
+            .collect();
+        let origin = [-1.0, 0.06, 0.6];
+        let lowered_live = beams(&mut live, origin, &beyond).lowered_on_free_space;
+        let lowered_restored = beams(&mut restored, origin, &beyond).lowered_on_free_space;
+        assert!(lowered_live >= 8, "{lowered_live}");
+        assert_eq!(lowered_restored, lowered_live);
+        for m in -2..8 {
+            for n in -2..6 {
+                assert_eq!(restored.raw_m(m, n), live.raw_m(m, n), "cell {m},{n}");
+                assert_eq!(restored.obstacle(m, n), live.obstacle(m, n), "cell {m},{n}");
+            }
+        }
     }
 
     #[test]

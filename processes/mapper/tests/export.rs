@@ -143,10 +143,10 @@ fn checkpoint_round_trips_and_bad_files_are_named() {
     assert!(e.contains("corrupt"), "{e}");
     std::fs::write(&bad, b"hello world, not a map").unwrap();
     assert!(back.load_checkpoint(&bad).unwrap_err().to_string().contains("bad magic"));
-    let mut v2 = bytes.clone();
-    v2[8] = 2;
-    std::fs::write(&bad, &v2).unwrap();
-    assert!(back.load_checkpoint(&bad).unwrap_err().to_string().contains("version 2"));
+    let mut v3 = bytes.clone();
+    v3[8] = 3;
+    std::fs::write(&bad, &v3).unwrap();
+    assert!(back.load_checkpoint(&bad).unwrap_err().to_string().contains("version 3"));
     let mut cfg = RobotConfig::default();
     cfg.grid.cell_m = 0.05;
     let mut other = Mapper::new(&cfg).unwrap();
