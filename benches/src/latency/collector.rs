@@ -31,6 +31,8 @@ use crate::stats::StageSummary;
 
 /// Scans remembered for the mapper's DAF look-up: > 1 s at 25 Hz.
 const RECENT_SCANS: usize = 64;
+/// Missed deadlines whose time is kept (for the steal log); more are counted only.
+const MISS_TIMES: usize = 4096;
 
 /// Event counts of a run (not latencies).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
@@ -91,6 +93,8 @@ pub struct StageCollector {
     recent_len: usize,
     recent_next: usize,
     last_scan: Option<(u64, u64)>,
+    /// When each missed deadline was detected (CLOCK_MONOTONIC ns), up to [`MISS_TIMES`].
+    miss_times_ns: Vec<u64>,
 }
 
 /// `later − earlier` when both are set and in order.
@@ -122,7 +126,21 @@ impl StageCollector {
             recent_len: 0,
             recent_next: 0,
             last_scan: None,
+            miss_times_ns: Vec::with_capacity(MISS_TIMES),
         }
+    }
+
+    /// One missed deadline, detected at `at_ns`.
+    fn missed(&mut self, at_ns: u64) {
+        self.counts.missed_deadlines += 1;
+        if self.miss_times_ns.len() < MISS_TIMES {
+            self.miss_times_ns.push(at_ns);
+        }
+    }
+
+    /// When the missed deadlines were detected, in order (the first [`MISS_TIMES`]).
+    pub fn miss_times_ns(&self) -> &[u64] {
+        &self.miss_times_ns
     }
 
     pub fn counts(&self) -> Counts {
@@ -162,7 +180,7 @@ impl StageCollector {
             }
             Some((std::cmp::Ordering::Greater, gap, _)) if recording && gap > 1 => {
                 self.counts.lost_scans += gap - 1;
-                self.counts.missed_deadlines += 1;
+                self.missed(recv);
             }
             _ => {}
         }
@@ -192,7 +210,7 @@ impl StageCollector {
         self.cycle_period.record_ns(period);
         self.cycle_deviation.record_ns(period.abs_diff(self.cycle_ns));
         if period > self.cycle_ns + self.tolerance_ns {
-            self.counts.missed_deadlines += 1;
+            self.missed(start);
         }
         self.counts.period_min_ns = match self.counts.period_min_ns {
             0 => period,
@@ -252,7 +270,7 @@ impl StageCollector {
             && t.stamp_ns > start + self.cycle_ns
         {
             self.counts.late_tiles += 1;
-            self.counts.missed_deadlines += 1;
+            self.missed(t.stamp_ns);
         }
     }
 

@@ -52,7 +52,7 @@ use tilt3d_shared_types::{FlatnessVerdict, GridTile, ScanPacket, services};
 
 use crate::machine::MachineInfo;
 use collector::{Counts, Stage, StageCollector};
-use system::{CpuUse, Hog, ProcessScheduling};
+use system::{CpuUse, Hog, ProcessScheduling, StealLog, StealSummary};
 use world::Motion;
 
 /// Load and scheduling of a latency run.
@@ -157,6 +157,8 @@ pub struct LatencyReport {
     pub group: GroupInfo,
     pub stages: Vec<Stage>,
     pub counts: Counts,
+    /// The VM's steal time over the measurement and before each missed deadline.
+    pub steal: Option<StealSummary>,
     /// Why the run ended before its time, if it did.
     pub ended_early: Option<String>,
     pub warnings: Vec<String>,
@@ -224,6 +226,19 @@ pub fn format_table(r: &LatencyReport) -> String {
             "CPU (% of one core over the measurement): robot processes {:.1}; {}",
             r.group.group_cpu_percent_of_one_core,
             each.join(", ")
+        );
+    }
+    if let Some(st) = &r.steal {
+        let misses: Vec<String> = st.in_1s_before_each_miss_ms.iter().map(|v| format!("{v:.0}")).collect();
+        let _ = writeln!(
+            s,
+            "VM steal: {:.0} ms ({:.2} % of CPU time), per second median {:.1} / max {:.0} ms; \
+             in the second before each missed deadline (ms): [{}]",
+            st.total_ms,
+            st.percent_of_cpu_time,
+            st.median_in_1s_ms,
+            st.max_in_1s_ms,
+            misses.join(", ")
         );
     }
     if let Some(e) = &r.ended_early {
@@ -507,7 +522,7 @@ pub fn run(args: &LatencyArgs) -> Result<LatencyReport> {
     }
     // The group and the bench's node are gone now.
     crate::remove_run_shm(&robot.ipc.prefix);
-    let (collector, ended_early, processes, cpu) = outcome?;
+    let (collector, ended_early, processes, cpu, steal) = outcome?;
     let group_cpu_percent_of_one_core = cpu
         .iter()
         .filter(|c| ROBOT_PROCESSES.iter().any(|r| c.name == format!("tilt3d-{r}")))
@@ -548,6 +563,7 @@ pub fn run(args: &LatencyArgs) -> Result<LatencyReport> {
         },
         stages: collector.stages(),
         counts,
+        steal,
         ended_early,
         warnings,
     })
@@ -604,7 +620,7 @@ fn check_scheduling(launcher_pid: u32, scheduling: &Scheduling, warnings: &mut V
     out
 }
 
-type Measured = (StageCollector, Option<String>, Vec<ProcessScheduling>, Vec<CpuUse>);
+type Measured = (StageCollector, Option<String>, Vec<ProcessScheduling>, Vec<CpuUse>, Option<StealSummary>);
 
 fn measure(
     args: &LatencyArgs,
@@ -654,7 +670,14 @@ fn measure(
     let sub = GroupSubscription::new(&ipc)?;
     let launcher_pid = launcher.id();
     let mut processes = Vec::new();
+    let mut steal = StealLog::new(args.first_scan_timeout_s + args.warmup_seconds + args.seconds);
+    if steal.is_none() {
+        warnings.push("/proc/stat has no steal time: missed deadlines cannot be set against the VM's".into());
+    }
     let mut alive = |_: &StageCollector| {
+        if let Some(log) = steal.as_mut() {
+            log.sample(monotonic_ns());
+        }
         if matches!(launcher.try_wait(), Ok(Some(_))) {
             return Tick::Stop("tilt3d-launch exited".into());
         }
@@ -682,7 +705,7 @@ fn measure(
         }
     }
     if ended_early.is_some() {
-        return Ok((probe, ended_early, processes, Vec::new()));
+        return Ok((probe, ended_early, processes, Vec::new(), None));
     }
 
     // 2. Warm-up, then the measurement: only messages stamped after the
@@ -708,6 +731,7 @@ fn measure(
     ];
     let mut cpu_start = (monotonic_ns(), Vec::new());
     let mut cpu = Vec::new();
+    let mut cpu_stop_ns = 0;
     for (until, then) in phases {
         match sub.collect(&ipc, &mut collector, until, &mut alive)? {
             CollectEnd::Done => {}
@@ -726,13 +750,20 @@ fn measure(
             Then::StopCpuClock => {
                 let now = monotonic_ns();
                 cpu = system::cpu_use(&cpu_start.1, &system::cpu_snapshot(launcher_pid), now - cpu_start.0);
+                cpu_stop_ns = now;
             }
         }
     }
+    // The last sample brackets the end of the measurement.
+    let steal = steal.map(|mut log| {
+        log.sample(monotonic_ns());
+        let nproc = std::thread::available_parallelism().map_or(1, usize::from);
+        log.summary(cpu_start.0, cpu_stop_ns.max(cpu_start.0), nproc, collector.miss_times_ns())
+    });
     if let Some(me) = system::scheduling_of(std::process::id(), "tilt3d-bench") {
         processes.push(me);
     }
-    Ok((collector, ended_early, processes, cpu))
+    Ok((collector, ended_early, processes, cpu, steal))
 }
 
 #[cfg(test)]
@@ -805,6 +836,13 @@ mod tests {
             },
             stages: c.stages(),
             counts: c.counts(),
+            steal: Some(StealSummary {
+                total_ms: 120.0,
+                percent_of_cpu_time: 0.1,
+                max_in_1s_ms: 40.0,
+                median_in_1s_ms: 0.0,
+                in_1s_before_each_miss_ms: vec![38.0],
+            }),
             ended_early: None,
             warnings: vec!["w1".into()],
         };
@@ -820,6 +858,8 @@ mod tests {
         assert_eq!(j["counts"]["missed_deadlines"], 0);
         let t = format_table(&report);
         assert!(t.contains("ipc_hop_scan") && t.contains("SCHED_FIFO") && t.contains("warning: w1"), "{t}");
+        assert!(t.contains("VM steal: 120 ms") && t.contains("missed deadline (ms): [38]"), "{t}");
+        assert_eq!(j["steal"]["in_1s_before_each_miss_ms"][0], 38.0);
     }
 
     #[test]

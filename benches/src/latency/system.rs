@@ -68,6 +68,97 @@ pub fn cpu_use(before: &[(u32, String, u64)], after: &[(u32, String, u64)], wall
         .collect()
 }
 
+/// The machine's steal time so far, clock ticks: field 8 of the aggregate
+/// `cpu` line of /proc/stat (proc(5)): time a virtual CPU was ready to run
+/// while the hypervisor ran something else.
+pub fn parse_steal_ticks(proc_stat: &str) -> Option<u64> {
+    let line = proc_stat.lines().next()?;
+    let mut fields = line.split_whitespace();
+    (fields.next()? == "cpu").then_some(())?;
+    fields.nth(7)?.parse().ok()
+}
+
+fn clock_ticks_per_s() -> Option<u64> {
+    // SAFETY: sysconf has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+    (hz > 0).then_some(hz as u64)
+}
+
+/// Steal time of the run's virtual CPUs, sampled on the bench's 250 ms tick,
+/// to tell a missed deadline that the hypervisor caused from one the group
+/// did. Samples are kept in a buffer allocated up front.
+pub struct StealLog {
+    /// (CLOCK_MONOTONIC ns, steal ns summed over all CPUs).
+    samples: Vec<(u64, u64)>,
+    hz: u64,
+}
+
+/// What the steal log says about a run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StealSummary {
+    /// Steal over the measurement, summed over the CPUs, ms.
+    pub total_ms: f64,
+    /// Of all the CPUs' time over the measurement, %.
+    pub percent_of_cpu_time: f64,
+    /// Largest steal within one second of the measurement, ms.
+    pub max_in_1s_ms: f64,
+    /// Median steal within one second, ms.
+    pub median_in_1s_ms: f64,
+    /// Per missed deadline: steal in the second up to its detection, ms.
+    pub in_1s_before_each_miss_ms: Vec<f64>,
+}
+
+impl StealLog {
+    /// A log for up to `seconds` of 250 ms samples; `None` when /proc/stat
+    /// has no steal field (not Linux, or too old a kernel).
+    pub fn new(seconds: f64) -> Option<Self> {
+        let hz = clock_ticks_per_s()?;
+        parse_steal_ticks(&std::fs::read_to_string("/proc/stat").ok()?)?;
+        let capacity = (seconds.max(1.0) * 4.0) as usize + 64;
+        Some(Self { samples: Vec::with_capacity(capacity), hz })
+    }
+
+    /// Takes a sample now (dropped once the buffer is full).
+    pub fn sample(&mut self, now_ns: u64) {
+        if self.samples.len() == self.samples.capacity() {
+            return;
+        }
+        if let Some(t) = std::fs::read_to_string("/proc/stat").ok().as_deref().and_then(parse_steal_ticks) {
+            self.samples.push((now_ns, t * 1_000_000_000 / self.hz));
+        }
+    }
+
+    /// Steal between the last sample at or before `from_ns` and the first at
+    /// or after `to_ns`, ns; `None` when the samples do not cover the span.
+    fn steal_ns(&self, from_ns: u64, to_ns: u64) -> Option<u64> {
+        let a = self.samples.iter().rev().find(|(t, _)| *t <= from_ns)?;
+        let b = self.samples.iter().find(|(t, _)| *t >= to_ns)?;
+        Some(b.1.saturating_sub(a.1))
+    }
+
+    /// The summary over [`from_ns`, `to_ns`] on `cpus` CPUs, with the steal
+    /// before each of `miss_times_ns`.
+    pub fn summary(&self, from_ns: u64, to_ns: u64, cpus: usize, miss_times_ns: &[u64]) -> StealSummary {
+        const S: u64 = 1_000_000_000;
+        let ms = |ns: u64| ns as f64 / 1e6;
+        let total = self.steal_ns(from_ns, to_ns).unwrap_or(0);
+        let mut per_s: Vec<u64> =
+            (from_ns..to_ns.saturating_sub(S)).step_by(S as usize).filter_map(|t| self.steal_ns(t, t + S)).collect();
+        per_s.sort_unstable();
+        StealSummary {
+            total_ms: ms(total),
+            percent_of_cpu_time: total as f64 / (to_ns.saturating_sub(from_ns).max(1) as f64 * cpus.max(1) as f64)
+                * 100.0,
+            max_in_1s_ms: per_s.last().map_or(0.0, |&v| ms(v)),
+            median_in_1s_ms: per_s.get(per_s.len() / 2).map_or(0.0, |&v| ms(v)),
+            in_1s_before_each_miss_ms: miss_times_ns
+                .iter()
+                .map(|&t| self.steal_ns(t.saturating_sub(S), t).map_or(f64::NAN, ms))
+                .collect(),
+        }
+    }
+}
+
 /// The program name of a /proc/<pid>/cmdline (NUL-separated argv): the file
 /// name of argv[0]. `comm` is cut at 15 bytes ("tilt3d-turntabl"), this is not.
 pub fn program_name(cmdline: &[u8]) -> Option<String> {
@@ -289,6 +380,28 @@ pub fn stop_child(child: &mut Child, signal: i32, grace: Duration) -> bool {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn steal_is_field_8_of_the_cpu_line() {
+        let stat = "cpu  4705 356 584 3699176 23 23 0 1234 0 0\ncpu0 2000 100 200 1800000 10 10 0 600 0 0\n";
+        assert_eq!(parse_steal_ticks(stat), Some(1234));
+        assert_eq!(parse_steal_ticks("cpu0 1 2 3 4 5 6 7 8\n"), None, "not the aggregate line");
+        assert_eq!(parse_steal_ticks("cpu  1 2 3 4 5 6 7\n"), None, "no steal field");
+        assert!(parse_steal_ticks(&std::fs::read_to_string("/proc/stat").unwrap()).is_some());
+    }
+
+    #[test]
+    fn steal_summary_windows_and_misses() {
+        let s = 1_000_000_000u64;
+        // 10 s at 4 samples/s; 50 ms of steal between 5.0 and 5.25 s only.
+        let samples = (0..=40u64).map(|k| (k * s / 4, if k >= 21 { 50_000_000 } else { 0 })).collect();
+        let log = StealLog { samples, hz: 100 };
+        let sum = log.summary(0, 10 * s, 2, &[5 * s + s / 2, 8 * s]);
+        assert_eq!(sum.total_ms, 50.0);
+        assert!((sum.percent_of_cpu_time - 0.25).abs() < 1e-9, "{}", sum.percent_of_cpu_time);
+        assert_eq!((sum.max_in_1s_ms, sum.median_in_1s_ms), (50.0, 0.0));
+        assert_eq!(sum.in_1s_before_each_miss_ms, vec![50.0, 0.0]);
+    }
+
     use super::*;
 
     #[test]
