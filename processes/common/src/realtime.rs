@@ -12,8 +12,8 @@ pub struct RealtimeOutcome {
     pub memory_locked: bool,
 }
 
-/// Applies the settings for `role` to the calling process (all its threads
-/// created afterwards inherit them).
+/// Applies the settings for `role` to the calling thread; every thread it
+/// creates afterwards inherits them.
 pub fn apply(role: &str, cfg: &RealtimeConfig) -> RealtimeOutcome {
     let mut out = RealtimeOutcome::default();
     if !cfg.enabled {
@@ -57,4 +57,15 @@ pub fn apply(role: &str, cfg: &RealtimeConfig) -> RealtimeOutcome {
     }
     tracing::info!(role, ?out, "real-time settings applied");
     out
+}
+
+/// Puts the calling thread back to SCHED_OTHER (Linux applies
+/// sched_setscheduler(0, …) to the calling thread only). For the helper
+/// threads of a real-time process that block on I/O, such as a checkpoint's
+/// write and fsync: inheriting SCHED_FIFO, their kernel-side copying would
+/// hold a CPU against the process's own loop. `false` when refused.
+pub fn run_thread_at_normal_priority() -> bool {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: valid sched_param for the calling thread.
+    unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) == 0 }
 }

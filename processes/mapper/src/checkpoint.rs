@@ -44,6 +44,8 @@ pub enum CheckpointError {
     Mismatch { what: &'static str, found: String, expected: String },
     #[error("checkpoint has {extra} bytes after its last chunk")]
     TrailingBytes { extra: usize },
+    #[error("checkpoint chunk {chunk:?}: bad pending entry (cell {cell}, height {height})")]
+    BadPending { chunk: (i32, i32), cell: usize, height: f32 },
 }
 
 fn fnv1a(bytes: &[u8]) -> u64 {
@@ -57,6 +59,14 @@ fn fnv1a(bytes: &[u8]) -> u64 {
 
 /// The checkpoint image of `grid`.
 pub fn encode(grid: &ElevationGrid) -> Vec<u8> {
+    let mut out = Vec::new();
+    encode_into(grid, &mut out);
+    out
+}
+
+/// Appends the checkpoint image of `grid` to `out` (a buffer kept between
+/// checkpoints grows with the map instead of being allocated each time).
+pub fn encode_into(grid: &ElevationGrid, out: &mut Vec<u8>) {
     let side = grid.chunk_side() as usize;
     let cells = side * side;
     let chunks: Vec<_> = grid
@@ -64,7 +74,8 @@ pub fn encode(grid: &ElevationGrid) -> Vec<u8> {
         .iter()
         .filter(|c| c.est.iter().any(|v| !v.is_nan()) || c.obstacle.iter().any(|&o| o >= 0))
         .collect();
-    let mut out = Vec::with_capacity(HEADER_BYTES + chunks.len() * (8 + cells * 10) + 8);
+    let start = out.len();
+    out.reserve(HEADER_BYTES + chunks.len() * (12 + cells * 6) + 8);
     out.extend_from_slice(MAGIC);
     out.extend_from_slice(&CHECKPOINT_VERSION.to_le_bytes());
     out.extend_from_slice(&grid.cell_m().to_le_bytes());
@@ -79,13 +90,15 @@ pub fn encode(grid: &ElevationGrid) -> Vec<u8> {
         }
         out.extend_from_slice(&c.n_obs);
         out.extend_from_slice(bytemuck::cast_slice(&c.obstacle));
-        for v in c.pending.iter() {
-            out.extend_from_slice(&v.to_le_bytes());
+        let pending = || c.pending.iter().enumerate().filter(|(_, p)| !p.is_nan());
+        out.extend_from_slice(&(pending().count() as u32).to_le_bytes());
+        for (l, p) in pending() {
+            out.extend_from_slice(&(l as u32).to_le_bytes());
+            out.extend_from_slice(&p.to_le_bytes());
         }
     }
-    let sum = fnv1a(&out);
+    let sum = fnv1a(&out[start..]);
     out.extend_from_slice(&sum.to_le_bytes());
-    out
 }
 
 fn u32_at(b: &[u8], at: usize) -> u32 {
@@ -120,16 +133,29 @@ pub fn decode_into(bytes: &[u8], grid: &mut ElevationGrid) -> Result<(), Checkpo
     let side = u32_at(bytes, 28) as usize;
     let count = u32_at(bytes, 32) as usize;
     let cells = side.saturating_mul(side);
-    let per_chunk = 8usize.saturating_add(cells.saturating_mul(if has_pending { 10 } else { 6 }));
-    let expected = HEADER_BYTES.saturating_add(count.saturating_mul(per_chunk)).saturating_add(8);
-    if bytes.len() < expected {
-        return Err(CheckpointError::Truncated { expected, got: bytes.len() });
+    let dense = 8usize.saturating_add(cells.saturating_mul(6));
+    // Walk the chunks to where the checksum must be (the pending lists make
+    // them of different lengths), bounds-checked before the checksum is.
+    let mut end = HEADER_BYTES;
+    for _ in 0..count {
+        end = end.saturating_add(dense);
+        if has_pending {
+            let Some(n) = bytes.get(end..end + 4) else {
+                return Err(CheckpointError::Truncated { expected: end + 4 + 8, got: bytes.len() });
+            };
+            let n = u32::from_le_bytes(n.try_into().expect("4 bytes")) as usize;
+            end = end.saturating_add(4).saturating_add(n.saturating_mul(8));
+        }
+        if end.saturating_add(8) > bytes.len() {
+            return Err(CheckpointError::Truncated { expected: end.saturating_add(8), got: bytes.len() });
+        }
     }
+    let expected = end + 8;
     if bytes.len() > expected {
         return Err(CheckpointError::TrailingBytes { extra: bytes.len() - expected });
     }
-    let body = &bytes[..expected - 8];
-    let found = u64::from_le_bytes(bytes[expected - 8..].try_into().expect("8 bytes"));
+    let body = &bytes[..end];
+    let found = u64::from_le_bytes(bytes[end..expected].try_into().expect("8 bytes"));
     let computed = fnv1a(body);
     if found != computed {
         return Err(CheckpointError::Checksum { found, computed });
@@ -175,9 +201,19 @@ pub fn decode_into(bytes: &[u8], grid: &mut ElevationGrid) -> Result<(), Checkpo
         at += cells;
         let obstacle: &[i8] = bytemuck::cast_slice(&bytes[at..at + cells]);
         at += cells;
+        pending.fill(f32::NAN);
         if has_pending {
-            read_f32s(at, &mut pending);
-            at += 4 * cells;
+            let n = u32_at(bytes, at) as usize;
+            at += 4;
+            for _ in 0..n {
+                let l = u32_at(bytes, at) as usize;
+                let h = f32::from_le_bytes(bytes[at + 4..at + 8].try_into().expect("4 bytes"));
+                at += 8;
+                match pending.get_mut(l) {
+                    Some(p) if h.is_finite() => *p = h,
+                    _ => return Err(CheckpointError::BadPending { chunk: (cm, cn), cell: l, height: h }),
+                }
+            }
         }
         grid.restore_chunk(cm, cn, &est, n_obs, obstacle, &pending);
     }
@@ -225,9 +261,11 @@ mod tests {
         let count = u32_at(&v2, 32) as usize;
         let mut v1 = v2[..HEADER_BYTES].to_vec();
         v1[8..12].copy_from_slice(&1u32.to_le_bytes());
-        for k in 0..count {
-            let at = HEADER_BYTES + k * (8 + 10 * cells);
+        let mut at = HEADER_BYTES;
+        for _ in 0..count {
             v1.extend_from_slice(&v2[at..at + 8 + 6 * cells]);
+            at += 8 + 6 * cells;
+            at += 4 + 8 * u32_at(&v2, at) as usize;
         }
         let sum = fnv1a(&v1);
         v1.extend_from_slice(&sum.to_le_bytes());
@@ -238,5 +276,57 @@ mod tests {
         }
         // And it is what this build writes back, now as version 2.
         assert_eq!(encode(&back), v2);
+    }
+
+    /// A grid with one pending height, and its checkpoint.
+    fn with_pending() -> (ElevationGrid, Vec<u8>) {
+        let mut g = grid();
+        let mut st = crate::grid::GridScanStats::default();
+        for z in [0.3, 0.0] {
+            g.begin_scan();
+            g.add_point(0.015, 0.015, z, &mut st);
+            g.end_scan(None, &mut st);
+        }
+        assert_eq!(st.lowering_deferred, 1);
+        let bytes = encode(&g);
+        (g, bytes)
+    }
+
+    /// `bytes` with its checksum recomputed.
+    fn resealed(mut bytes: Vec<u8>) -> Vec<u8> {
+        let end = bytes.len() - 8;
+        let sum = fnv1a(&bytes[..end]);
+        bytes[end..].copy_from_slice(&sum.to_le_bytes());
+        bytes
+    }
+
+    #[test]
+    fn pending_heights_are_stored_sparse_and_bad_entries_are_refused() {
+        let (g, bytes) = with_pending();
+        let cells = (g.chunk_side() * g.chunk_side()) as usize;
+        // One chunk: dense layers, then 1 pending entry of 8 bytes.
+        assert_eq!(u32_at(&bytes, 32), 1);
+        let list = HEADER_BYTES + 8 + 6 * cells;
+        assert_eq!(bytes.len(), list + 4 + 8 + 8);
+        assert_eq!(u32_at(&bytes, list), 1);
+        let mut back = grid();
+        decode_into(&bytes, &mut back).unwrap();
+        assert_eq!(encode(&back), bytes, "the pending height came back");
+        // A cell index past the chunk, and a NaN height: named errors.
+        let mut bad = bytes.clone();
+        bad[list + 4..list + 8].copy_from_slice(&(cells as u32).to_le_bytes());
+        let e = decode_into(&resealed(bad), &mut grid()).unwrap_err();
+        assert!(matches!(e, CheckpointError::BadPending { cell, .. } if cell == cells), "{e}");
+        let mut bad = bytes.clone();
+        bad[list + 8..list + 12].copy_from_slice(&f32::NAN.to_le_bytes());
+        assert!(matches!(decode_into(&resealed(bad), &mut grid()), Err(CheckpointError::BadPending { .. })));
+        // A pending count that runs past the file: truncated, not a panic.
+        let mut bad = bytes.clone();
+        bad[list..list + 4].copy_from_slice(&u32::MAX.to_le_bytes());
+        assert!(matches!(decode_into(&bad, &mut grid()), Err(CheckpointError::Truncated { .. })));
+        for cut in [list + 2, list + 6, bytes.len() - 1] {
+            let e = decode_into(&bytes[..cut], &mut grid()).unwrap_err();
+            assert!(matches!(e, CheckpointError::Truncated { .. }), "cut at {cut}: {e}");
+        }
     }
 }

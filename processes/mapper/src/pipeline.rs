@@ -726,6 +726,11 @@ impl Mapper {
         crate::checkpoint::encode(&self.grid)
     }
 
+    /// [`Self::checkpoint_bytes`] appended to `out`.
+    pub fn checkpoint_bytes_into(&self, out: &mut Vec<u8>) {
+        crate::checkpoint::encode_into(&self.grid, out);
+    }
+
     /// Replaces the map with a checkpoint's (the DAF window and histories
     /// are kept; a checkpoint made with another cell size is refused).
     pub fn restore_checkpoint_bytes(&mut self, bytes: &[u8]) -> Result<(), MapperError> {
