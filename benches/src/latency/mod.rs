@@ -232,10 +232,11 @@ pub fn format_table(r: &LatencyReport) -> String {
         let misses: Vec<String> = st.in_1s_before_each_miss_ms.iter().map(|v| format!("{v:.0}")).collect();
         let _ = writeln!(
             s,
-            "VM steal: {:.0} ms ({:.2} % of CPU time), per second median {:.1} / max {:.0} ms; \
-             in the second before each missed deadline (ms): [{}]",
+            "VM steal: {:.0} ms ({:.2} % of CPU time), in {:.0} % of the seconds, per second median {:.1} / max \
+             {:.0} ms; in the second before each missed deadline (ms): [{}]",
             st.total_ms,
             st.percent_of_cpu_time,
+            st.seconds_with_steal_percent,
             st.median_in_1s_ms,
             st.max_in_1s_ms,
             misses.join(", ")
@@ -841,6 +842,7 @@ mod tests {
                 percent_of_cpu_time: 0.1,
                 max_in_1s_ms: 40.0,
                 median_in_1s_ms: 0.0,
+                seconds_with_steal_percent: 12.0,
                 in_1s_before_each_miss_ms: vec![38.0],
             }),
             ended_early: None,

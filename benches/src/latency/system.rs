@@ -104,6 +104,9 @@ pub struct StealSummary {
     pub max_in_1s_ms: f64,
     /// Median steal within one second, ms.
     pub median_in_1s_ms: f64,
+    /// Seconds of the measurement with any steal at all, % (what a missed
+    /// deadline's second is to be compared with).
+    pub seconds_with_steal_percent: f64,
     /// Per missed deadline: steal in the second up to its detection, ms.
     pub in_1s_before_each_miss_ms: Vec<f64>,
 }
@@ -143,7 +146,7 @@ impl StealLog {
         let ms = |ns: u64| ns as f64 / 1e6;
         let total = self.steal_ns(from_ns, to_ns).unwrap_or(0);
         let mut per_s: Vec<u64> =
-            (from_ns..to_ns.saturating_sub(S)).step_by(S as usize).filter_map(|t| self.steal_ns(t, t + S)).collect();
+            (from_ns..=to_ns.saturating_sub(S)).step_by(S as usize).filter_map(|t| self.steal_ns(t, t + S)).collect();
         per_s.sort_unstable();
         StealSummary {
             total_ms: ms(total),
@@ -151,6 +154,8 @@ impl StealLog {
                 * 100.0,
             max_in_1s_ms: per_s.last().map_or(0.0, |&v| ms(v)),
             median_in_1s_ms: per_s.get(per_s.len() / 2).map_or(0.0, |&v| ms(v)),
+            seconds_with_steal_percent: per_s.iter().filter(|&&v| v > 0).count() as f64 / per_s.len().max(1) as f64
+                * 100.0,
             in_1s_before_each_miss_ms: miss_times_ns
                 .iter()
                 .map(|&t| self.steal_ns(t.saturating_sub(S), t).map_or(f64::NAN, ms))
@@ -399,6 +404,8 @@ mod tests {
         assert_eq!(sum.total_ms, 50.0);
         assert!((sum.percent_of_cpu_time - 0.25).abs() < 1e-9, "{}", sum.percent_of_cpu_time);
         assert_eq!((sum.max_in_1s_ms, sum.median_in_1s_ms), (50.0, 0.0));
+        // 10 whole seconds in [0, 10 s]: [5 s, 6 s] is the one with steal.
+        assert!((sum.seconds_with_steal_percent - 10.0).abs() < 1e-9, "{}", sum.seconds_with_steal_percent);
         assert_eq!(sum.in_1s_before_each_miss_ms, vec![50.0, 0.0]);
     }
 
