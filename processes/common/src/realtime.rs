@@ -58,14 +58,3 @@ pub fn apply(role: &str, cfg: &RealtimeConfig) -> RealtimeOutcome {
     tracing::info!(role, ?out, "real-time settings applied");
     out
 }
-
-/// Puts the calling thread back to SCHED_OTHER (Linux applies
-/// sched_setscheduler(0, …) to the calling thread only). For the helper
-/// threads of a real-time process that block on I/O, such as a checkpoint's
-/// write and fsync: inheriting SCHED_FIFO, their kernel-side copying would
-/// hold a CPU against the process's own loop. `false` when refused.
-pub fn run_thread_at_normal_priority() -> bool {
-    let param = libc::sched_param { sched_priority: 0 };
-    // SAFETY: valid sched_param for the calling thread.
-    unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) == 0 }
-}

@@ -102,7 +102,7 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
     let mut overload = Overload { budget_ns: (cfg.mapper.cycle_budget_ms * 1e6) as u64, overruns: 0 };
     let checkpoint_period = Duration::from_secs_f64(cfg.mapper.checkpoint_period_s);
     let mut last_checkpoint = Instant::now();
-    let mut checkpoints = resume::CheckpointWriter::spawn(&ckpt_path)?;
+    let mut checkpoint_buf = Vec::new();
     let (mut tile_seq, mut verdict_seq) = (0u64, 0u64);
     let (mut skipped_replayed, mut missed_deadlines, mut producer_restarts) = (0u64, 0u64, 0u64);
     let (mut tile_known, mut tile_obstacles) = (0u64, 0u64);
@@ -247,7 +247,9 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
 
         if last_checkpoint.elapsed() >= checkpoint_period {
             last_checkpoint = Instant::now();
-            checkpoints.submit(&mapper, last_done);
+            if let Err(e) = resume::save(&mapper, last_done, &ckpt_path, &mut checkpoint_buf) {
+                tracing::error!(error = %format!("{e:#}"), "checkpoint failed");
+            }
         }
         if tilt3d_common::signals::take_usr1() {
             write_export(&mapper, cfg, beam_log.as_ref(), &latency, loop_stats!());
@@ -271,7 +273,6 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
             ("missed_deadlines", missed_deadlines),
             ("producer_restarts", producer_restarts),
             ("replay_skipped", skipped_replayed),
-            ("checkpoints_skipped", checkpoints.skipped),
         ])?;
     }
 
@@ -283,10 +284,7 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
     {
         let _ = log.push(report);
     }
-    if checkpoints.skipped > 0 {
-        tracing::info!(skipped = checkpoints.skipped, "periodic checkpoints skipped while the last was being written");
-    }
-    if let Err(e) = checkpoints.finish(&mapper, last_done) {
+    if let Err(e) = resume::save(&mapper, last_done, &ckpt_path, &mut checkpoint_buf) {
         tracing::error!(error = %format!("{e:#}"), "final checkpoint failed");
     }
     write_export(&mapper, cfg, beam_log.as_ref(), &latency, loop_stats!());

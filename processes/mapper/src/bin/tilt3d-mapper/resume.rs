@@ -7,10 +7,7 @@
 //! scans_processed_total u64 LE | map checkpoint bytes.
 
 use std::io::Write;
-use std::path::{Path, PathBuf};
-use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
-use std::thread::JoinHandle;
-use std::time::Instant;
+use std::path::Path;
 
 use anyhow::{Context, Result, bail};
 use tilt3d_mapper::Mapper;
@@ -47,97 +44,14 @@ fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
     Ok(())
 }
 
-/// Writes the checkpoint here and now (at exit, and in tests).
-pub fn save(mapper: &Mapper, at: ResumePoint, path: &Path) -> Result<()> {
-    let mut buf = Vec::new();
-    image(mapper, at, &mut buf);
-    write_atomically(path, &buf)
-}
-
-/// Periodic checkpoints written on a thread of their own. The loop only
-/// encodes the map into a buffer (about 1 ms for a 1 MB map); the file write
-/// and the fsync, which a busy disk can hold for tens of milliseconds, never
-/// stand in the 40 ms cycle. One buffer goes back and forth, so a checkpoint
-/// allocates nothing once the buffer has grown to the map's size; while it
-/// is being written the next checkpoint is skipped (counted), not queued.
-pub struct CheckpointWriter {
-    path: PathBuf,
-    jobs: Option<SyncSender<Vec<u8>>>,
-    written: Receiver<Vec<u8>>,
-    spare: Option<Vec<u8>>,
-    thread: Option<JoinHandle<()>>,
-    /// Checkpoints not taken because the previous one was still being written.
-    pub skipped: u64,
-}
-
-impl CheckpointWriter {
-    /// Starts the writer thread for checkpoints at `path`.
-    pub fn spawn(path: &Path) -> Result<Self> {
-        let (jobs, todo) = std::sync::mpsc::sync_channel::<Vec<u8>>(1);
-        let (done, written) = std::sync::mpsc::channel();
-        let target = path.to_path_buf();
-        let thread = std::thread::Builder::new()
-            .name("checkpoint".into())
-            .spawn(move || {
-                if !tilt3d_common::realtime::run_thread_at_normal_priority() {
-                    tracing::warn!("checkpoint thread: cannot leave the real-time class");
-                }
-                for buf in todo {
-                    let t0 = Instant::now();
-                    match write_atomically(&target, &buf) {
-                        Ok(()) => tracing::debug!(
-                            path = %target.display(),
-                            bytes = buf.len(),
-                            ms = t0.elapsed().as_secs_f64() * 1e3,
-                            "checkpoint written"
-                        ),
-                        Err(e) => tracing::error!(error = %format!("{e:#}"), "checkpoint failed"),
-                    }
-                    if done.send(buf).is_err() {
-                        break;
-                    }
-                }
-            })
-            .context("starting the checkpoint thread")?;
-        Ok(Self {
-            path: path.to_path_buf(),
-            jobs: Some(jobs),
-            written,
-            spare: Some(Vec::new()),
-            thread: Some(thread),
-            skipped: 0,
-        })
-    }
-
-    /// Encodes `mapper` at `at` and hands it to the writer thread.
-    pub fn submit(&mut self, mapper: &Mapper, at: ResumePoint) {
-        let Some(mut buf) = self.spare.take().or_else(|| self.written.try_recv().ok()) else {
-            self.skipped += 1;
-            tracing::debug!("checkpoint skipped: the last one is still being written");
-            return;
-        };
-        image(mapper, at, &mut buf);
-        match self.jobs.as_ref().map(|j| j.try_send(buf)) {
-            Some(Ok(())) => {}
-            Some(Err(TrySendError::Full(b) | TrySendError::Disconnected(b))) => {
-                self.spare = Some(b);
-                self.skipped += 1;
-            }
-            None => {}
-        }
-    }
-
-    /// Lets the write in flight finish, then writes the last checkpoint of
-    /// `mapper` here and now.
-    pub fn finish(mut self, mapper: &Mapper, at: ResumePoint) -> Result<()> {
-        self.jobs = None;
-        if let Some(t) = self.thread.take()
-            && t.join().is_err()
-        {
-            tracing::error!("the checkpoint thread panicked");
-        }
-        save(mapper, at, &self.path)
-    }
+/// Writes the checkpoint atomically, encoded into `buf` (kept between
+/// checkpoints, so it grows with the map instead of being allocated each
+/// time). In the loop, not on a thread of its own: a writer thread measured
+/// worse (bench idle mode: 15–17 missed cycles per 5 min against 2–3 inline;
+/// its write and fsync overlapped the simulated scanner's replies).
+pub fn save(mapper: &Mapper, at: ResumePoint, path: &Path, buf: &mut Vec<u8>) -> Result<()> {
+    image(mapper, at, buf);
+    write_atomically(path, buf)
 }
 
 /// Restores a checkpoint into `mapper`; the error names the file and what is wrong.
@@ -157,30 +71,23 @@ mod tests {
     use super::*;
     use tilt3d_config::RobotConfig;
 
-    fn mapper_with_a_cell() -> Mapper {
+    #[test]
+    fn save_writes_what_load_reads_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("mapper.ckpt");
         let mut m = Mapper::new(&RobotConfig::default()).unwrap();
-        let g = m.grid_mut();
         let mut st = tilt3d_mapper::grid::GridScanStats::default();
+        let g = m.grid_mut();
         g.begin_scan();
         g.add_point(0.5, 0.2, 0.07, &mut st);
         g.end_scan(None, &mut st);
-        m
-    }
-
-    #[test]
-    fn the_writer_thread_writes_what_load_reads_back() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("mapper.ckpt");
-        let m = mapper_with_a_cell();
-        let at = ResumePoint { last_receive_stamp_ns: 123, last_seq: 4, scans_processed_total: 5 };
-        let mut w = CheckpointWriter::spawn(&path).unwrap();
-        w.submit(&m, at);
-        // The first write may still be running: a second one is skipped, not queued.
-        w.submit(&m, ResumePoint { last_seq: 6, ..at });
-        let last = ResumePoint { last_seq: 7, ..at };
-        w.finish(&m, last).unwrap();
+        let mut buf = Vec::new();
+        for seq in [4, 7] {
+            let at = ResumePoint { last_receive_stamp_ns: 123, last_seq: seq, scans_processed_total: 5 };
+            save(&m, at, &path, &mut buf).unwrap();
+        }
         let mut back = Mapper::new(&RobotConfig::default()).unwrap();
-        assert_eq!(load(&mut back, &path).unwrap(), last, "finish writes the last state");
+        assert_eq!(load(&mut back, &path).unwrap().last_seq, 7, "the last save wins");
         let cell = back.grid().cell_of(0.5, 0.2).unwrap();
         assert_eq!(back.grid().raw_m(cell.0, cell.1), m.grid().raw_m(cell.0, cell.1));
         assert!(!dir.path().join("mapper.tmp").exists(), "no temp file left");
