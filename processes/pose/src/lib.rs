@@ -23,8 +23,8 @@ pub use protocol::{BaseSample, base_status};
 pub use serial::{BaseDevice, BaseError, SerialBase, Timed};
 pub use state_file::{StateFileError, StateProblem, StateWriter};
 
-use tilt3d_serial_line::DeviceClock;
 use tilt3d_shared_types::PoseStamped;
+use tilt3d_turntable::serial_line::DeviceClock;
 
 /// Dead reckoning fed with timed samples from a live base: each pose is
 /// stamped with the host time of the sample's device time (least-delay

@@ -2,7 +2,7 @@
 //! tilt sensor, streamed by the base at 100 Hz (system.md §4: pose from dead
 //! reckoning).
 //!
-//! Framing is [`tilt3d_serial_line`]: `$<body>*<CRC-16 hex>\n`,
+//! Framing is `tilt3d_turntable::serial_line`: `$<body>*<CRC-16 hex>\n`,
 //! printable ASCII, resynchronising at every `$`. Default link 115 200 baud
 //! 8N1 ([`DEFAULT_BAUD`]; a sample is ≤ 80 bytes, 8 kB/s at 100 Hz).
 //!
@@ -23,7 +23,7 @@
 //! | `roll_mdeg` | 0.001° | tilt sensor roll φ against the horizontal plane (Eq. 7 turns it into φ′) |
 //! | `status_hex` | – | [`base_status`] bits |
 
-use tilt3d_serial_line::{FieldError, Fields, FrameBuf};
+use tilt3d_turntable::serial_line::{FieldError, Fields, FrameBuf};
 
 /// Default baud rate of the base link.
 pub const DEFAULT_BAUD: u32 = 115_200;
@@ -133,7 +133,7 @@ impl BaseSample {
 mod tests {
     use super::*;
     use proptest::prelude::*;
-    use tilt3d_serial_line::{Decoded, LineDecoder};
+    use tilt3d_turntable::serial_line::{Decoded, LineDecoder};
 
     fn frames(bytes: &[u8]) -> Vec<BaseSample> {
         let mut d = LineDecoder::new();

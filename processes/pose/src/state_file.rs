@@ -29,7 +29,7 @@ use std::fmt::Write as _;
 use std::io::{self, Read};
 use std::path::{Path, PathBuf};
 
-use tilt3d_serial_line::crc16_ccitt;
+use tilt3d_turntable::serial_line::crc16_ccitt;
 
 use crate::dead_reckoning::{Anchor, ReckonerSnapshot};
 

@@ -33,8 +33,8 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use tilt3d_common::clock::monotonic_ns;
 use tilt3d_config::TurntableLimits;
-use tilt3d_serial_line::{Decoded, LineDecoder};
 use tilt3d_turntable::protocol::{Ack, HostCommand, QUEUE_MAX_US, ack_status};
+use tilt3d_turntable::serial_line::{Decoded, LineDecoder};
 use tilt3d_turntable::{MotionController, MotionError, Received};
 
 use crate::TurntableTruth;

@@ -4,13 +4,13 @@
 //! serial controller, the virtual one on a pty, or an offline model.
 
 use tilt3d_config::{TurntableConfig, TurntableLimits, TurntableSegment};
-use tilt3d_serial_line::RoundTripClock;
 use tilt3d_shared_types::{
     TurntableCommand, TurntableCommandKind, TurntableReply, TurntableState, turntable_faults, turntable_flags,
 };
 
 use crate::motion::{MotionPlanner, Refusal, TickPulses};
 use crate::protocol::{Ack, HostCommand, QUEUE_MAX_US, TICK_MAX_US, ack_status};
+use crate::serial_line::RoundTripClock;
 
 /// An acknowledgement and when it arrived (host CLOCK_MONOTONIC, or
 /// simulated time offline).

@@ -10,15 +10,15 @@
 //!   [`MotionController`]: pulses out, acknowledgement in, `TurntableState`.
 //! - [`serial`]: the [`MotionController`] over a real serial port.
 //! - [`program_file`]: programs from a scenario's `[[turntable]]` array.
-//!
-//! Framing, CRC, device-clock mapping and the port's receive side are
-//! `tilt3d_serial_line`, shared with the robot base's protocol (`tilt3d-pose`).
+//! - [`serial_line`]: framing, CRC and device-clock mapping shared with the
+//!   robot base's protocol (`tilt3d-pose`).
 
 pub mod controller;
 pub mod motion;
 pub mod program_file;
 pub mod protocol;
 pub mod serial;
+pub mod serial_line;
 
 pub use controller::{
     Backlash, ControllerCounters, ControllerSettings, MotionController, MotionError, Received, TurntableController,

@@ -1,7 +1,7 @@
 //! Serial protocol of the turntable's pulse-output motion controller (the
 //! stand-in for the PCL-839 card and its stepper drivers, system.md §2).
 //!
-//! Framing is [`tilt3d_serial_line`]: `$<body>*<CRC-16 hex>\n`, printable
+//! Framing is [`crate::serial_line`]: `$<body>*<CRC-16 hex>\n`, printable
 //! ASCII, resynchronising at every `$`. Default link: 230 400 baud, 8N1 (an
 //! acknowledgement is ≤ 70 bytes; 200 of them a second need 14 kB/s).
 //!
@@ -47,7 +47,7 @@
 
 use core::fmt;
 
-use tilt3d_serial_line::{FieldError, Fields, FrameBuf, FrameError};
+use crate::serial_line::{FieldError, Fields, FrameBuf, FrameError};
 
 /// Most motion time the controller queues, µs.
 pub const QUEUE_MAX_US: u32 = 50_000;
@@ -199,8 +199,8 @@ impl fmt::Display for HostCommand {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::serial_line::{Decoded, LineDecoder};
     use proptest::prelude::*;
-    use tilt3d_serial_line::{Decoded, LineDecoder};
 
     fn decode_one(bytes: &[u8]) -> Vec<Vec<u8>> {
         let mut d = LineDecoder::new();

@@ -1,18 +1,7 @@
-//! The serial line of the robot's two line-protocol devices, written once:
-//! the turntable's motion controller (`tilt3d_turntable::protocol`) and the
-//! robot base (`tilt3d_pose::protocol`). Both speak the frame below, so
-//! both processes frame, check, buffer and stamp their bytes the same way
-//! and a fix to one reaches the other; each protocol module describes its
-//! own messages.
-//!
-//! - [`FrameBuf`], [`LineDecoder`], [`Fields`]: the frame, its CRC, the
-//!   resynchronising decoder and the body's fields.
-//! - [`DeviceClock`] (streams) and [`RoundTripClock`] (request-response):
-//!   a device's clock mapped onto the host's CLOCK_MONOTONIC.
-//! - [`open_port`], [`LineReader`]: the port, and the receive side over it —
-//!   a fixed receive buffer fed to the decoder, each line stamped with the
-//!   host time of the read that completed it, a timeout told apart from a
-//!   lost port.
+//! Line framing, CRC and device-clock mapping ([`DeviceClock`] for streams,
+//! [`RoundTripClock`] for request-response) shared by the two serial
+//! protocols of the robot: the turntable's motion controller
+//! ([`crate::protocol`]) and the robot base (`tilt3d_pose::protocol`).
 //!
 //! # Frame
 //!
@@ -40,10 +29,6 @@
 //! up to the next `$`.
 
 use core::fmt;
-
-mod port;
-
-pub use port::{Line, LineReader, PortLost, is_timeout, open_port};
 
 /// Longest body a frame may carry, bytes.
 pub const MAX_BODY: usize = 120;
