@@ -8,7 +8,8 @@
 //! `b"T3DMAPCK"`, version u32 (= 2), cell_m f64, height_step_m f64,
 //! chunk_side u32, chunk_count u32, then per chunk cm i32, cn i32,
 //! side² × f32 heights (NaN unknown), side² × u8 counts, side² × i8 memory,
-//! side² × f32 pending heights (NaN none); finally an FNV-1a 64 checksum of
+//! then the pending heights, sparse (few cells have one): count u32 and
+//! count × (cell index u32, height f32); finally an FNV-1a 64 checksum of
 //! everything before it.
 //!
 //! Why the pending heights: a cell keeps the top of what stood there until a

@@ -721,12 +721,7 @@ impl Mapper {
         crate::export::write_map_export(&self.grid, dir, stamp_ns, &robot)
     }
 
-    /// The map as versioned checkpoint bytes.
-    pub fn checkpoint_bytes(&self) -> Vec<u8> {
-        crate::checkpoint::encode(&self.grid)
-    }
-
-    /// [`Self::checkpoint_bytes`] appended to `out`.
+    /// The map as versioned checkpoint bytes, appended to `out`.
     pub fn checkpoint_bytes_into(&self, out: &mut Vec<u8>) {
         crate::checkpoint::encode_into(&self.grid, out);
     }

@@ -46,9 +46,9 @@ fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
 
 /// Writes the checkpoint atomically, encoded into `buf` (kept between
 /// checkpoints, so it grows with the map instead of being allocated each
-/// time). In the loop, not on a thread of its own: a writer thread measured
-/// worse (bench idle mode: 15–17 missed cycles per 5 min against 2–3 inline;
-/// its write and fsync overlapped the simulated scanner's replies).
+/// time). In the loop, not on a thread of its own: a writer thread (at
+/// SCHED_OTHER or SCHED_IDLE) measured no fewer missed cycles in the bench's
+/// idle mode (13 and 14 in 3 minutes, against 14 inline, same build).
 pub fn save(mapper: &Mapper, at: ResumePoint, path: &Path, buf: &mut Vec<u8>) -> Result<()> {
     image(mapper, at, buf);
     write_atomically(path, buf)
