@@ -155,7 +155,8 @@ pub fn project_realtime(systemd_dir: &Path, roles: &[&str], nproc: usize) -> Res
 }
 
 /// The robot configuration of a run: the template with the run's iceoryx2
-/// group and, for `rt`, the real-time section.
+/// group and, for `rt`, the real-time section (the other modes run the
+/// robot at SCHED_OTHER, whatever the default).
 pub fn bench_robot_config(
     mut template: RobotConfig,
     ipc_root: PathBuf,
@@ -164,7 +165,7 @@ pub fn bench_robot_config(
 ) -> RobotConfig {
     template.ipc.root_path = ipc_root;
     template.ipc.prefix = prefix;
-    template.realtime = realtime.unwrap_or_default();
+    template.realtime = realtime.unwrap_or_else(RealtimeConfig::disabled);
     template
 }
 

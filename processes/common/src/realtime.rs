@@ -1,6 +1,7 @@
-//! Opt-in real-time settings (`[realtime]` in the robot config): CPU
-//! affinity, SCHED_FIFO and locked memory. Not having the permission is a
-//! warning, not a failure: the process runs, just without the guarantee.
+//! Real-time settings (`[realtime]` in the robot config, on by default): CPU
+//! affinity, SCHED_FIFO and locked memory. Not having the permission is one
+//! warning, not a failure: the process runs at SCHED_OTHER, just without the
+//! guarantee.
 
 use tilt3d_config::RealtimeConfig;
 
@@ -19,6 +20,9 @@ pub fn apply(role: &str, cfg: &RealtimeConfig) -> RealtimeOutcome {
     if !cfg.enabled {
         return out;
     }
+    // What could not be set, said once: a process without the permission
+    // (no root, no CAP_SYS_NICE, no rtprio limit) logs one line, not three.
+    let mut refused: Vec<String> = Vec::new();
     if let Some(cpus) = cfg.cpus.get(role).filter(|c| !c.is_empty()) {
         // SAFETY: cpu_set_t is plain data; CPU_SET indexes within it.
         let rc = unsafe {
@@ -31,7 +35,7 @@ pub fn apply(role: &str, cfg: &RealtimeConfig) -> RealtimeOutcome {
         if rc == 0 {
             out.pinned_to = cpus.clone();
         } else {
-            tracing::warn!(role, ?cpus, error = %std::io::Error::last_os_error(), "cannot pin to CPUs; running unpinned");
+            refused.push(format!("CPU pinning {cpus:?} ({})", std::io::Error::last_os_error()));
         }
     }
     if let Some(&prio) = cfg.fifo_priority.get(role) {
@@ -41,8 +45,7 @@ pub fn apply(role: &str, cfg: &RealtimeConfig) -> RealtimeOutcome {
         if rc == 0 {
             out.fifo_priority = Some(prio);
         } else {
-            tracing::warn!(role, prio, error = %std::io::Error::last_os_error(),
-                "SCHED_FIFO not permitted (needs CAP_SYS_NICE or an rtprio limit); running SCHED_OTHER");
+            refused.push(format!("SCHED_FIFO {prio} ({})", std::io::Error::last_os_error()));
         }
     }
     if cfg.lock_memory {
@@ -51,9 +54,17 @@ pub fn apply(role: &str, cfg: &RealtimeConfig) -> RealtimeOutcome {
         if rc == 0 {
             out.memory_locked = true;
         } else {
-            tracing::warn!(role, error = %std::io::Error::last_os_error(),
-                "mlockall not permitted (raise LimitMEMLOCK); memory may page");
+            refused.push(format!("mlockall ({})", std::io::Error::last_os_error()));
         }
+    }
+    if !refused.is_empty() {
+        tracing::warn!(
+            role,
+            "real-time settings not permitted, running without them: {} \
+             (needs root, CAP_SYS_NICE or LimitRTPRIO/LimitMEMLOCK as in deploy/systemd; \
+             `[realtime] enabled = false` silences this)",
+            refused.join(", ")
+        );
     }
     tracing::info!(role, ?out, "real-time settings applied");
     out

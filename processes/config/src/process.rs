@@ -64,22 +64,46 @@ impl Default for LogConfig {
     }
 }
 
-/// Opt-in real-time settings of one process.
+/// Real-time settings of the group's processes, on by default: a process
+/// that may (root, `CAP_SYS_NICE` or an rtprio limit, as the systemd units
+/// grant) runs SCHED_FIFO; one that may not falls back to SCHED_OTHER with
+/// one warning. On a quiet 2-core machine the same 2-minute run missed 49 of
+/// 2 984 deadlines at SCHED_OTHER and 0 of 3 000 with these settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RealtimeConfig {
     pub enabled: bool,
-    /// CPUs per role (e.g. `scanner = [1]`); empty = no pinning.
+    /// CPUs per role (e.g. `scanner = [1]`); empty = no pinning (the
+    /// default: an unpinned process moves to the other core when the host
+    /// stalls one; README "Performance").
     pub cpus: std::collections::BTreeMap<String, Vec<usize>>,
-    /// SCHED_FIFO priority per role (1..99); absent = SCHED_OTHER.
+    /// SCHED_FIFO priority per role (1..99); absent = SCHED_OTHER. The
+    /// defaults follow deploy/systemd; `sim` (the simulator standing in for
+    /// the hardware, which is never starved of CPU) sits above them all.
     pub fifo_priority: std::collections::BTreeMap<String, i32>,
     /// Lock all memory (`mlockall`) and pre-fault the buffers.
     pub lock_memory: bool,
 }
 
+/// SCHED_FIFO priorities of the deployed units (deploy/systemd) and of the simulator.
+pub const DEFAULT_FIFO_PRIORITIES: [(&str, i32); 5] =
+    [("sim", 70), ("scanner", 60), ("turntable", 55), ("pose", 50), ("mapper", 45)];
+
 impl Default for RealtimeConfig {
     fn default() -> Self {
-        Self { enabled: false, cpus: Default::default(), fifo_priority: Default::default(), lock_memory: true }
+        Self {
+            enabled: true,
+            cpus: Default::default(),
+            fifo_priority: DEFAULT_FIFO_PRIORITIES.iter().map(|&(r, p)| (r.to_string(), p)).collect(),
+            lock_memory: true,
+        }
+    }
+}
+
+impl RealtimeConfig {
+    /// Everything at SCHED_OTHER, unpinned, memory unlocked.
+    pub fn disabled() -> Self {
+        Self { enabled: false, cpus: Default::default(), fifo_priority: Default::default(), lock_memory: false }
     }
 }
 

@@ -123,6 +123,11 @@ pub fn run(plan: &LaunchPlan) -> Result<RunSummary> {
         plan.start_delay_s.to_string().into(),
         // The launcher ends the run (after its extra time), not the simulator.
         "--forever".into(),
+        // The simulator stands in for hardware that is never starved of
+        // CPU: it takes the `sim` real-time priority, and its devices'
+        // counters go on the group's heartbeat.
+        "--config".into(),
+        cfg_path.clone().into(),
     ];
     sim_args.extend(extra("sim"));
     report(&sup.add(ProcessSpec {

@@ -9,10 +9,13 @@
 //! - [`lms291`]: the SICK LMS291 (lms2xx-protocol.md).
 //! - [`stepper`]: the pan/tilt turntable's pulse-output motion controller.
 //! - [`base`]: the robot base's wheel odometry, gyro and tilt sensor.
+//! - [`host_line`]: the serial line as a real host has it: receive buffer,
+//!   overruns, USB adapter latency.
 //! - [`pty`]: the pty pair, its symlink and the device thread with fault
 //!   switches (disappear / reappear / mute / garbage) every device uses.
 
 pub mod base;
+pub mod host_line;
 pub mod lms291;
 pub mod pty;
 pub mod stepper;

@@ -54,6 +54,7 @@ use tilt3d_scanner::codec::{
 use tilt3d_scanner::stream::{DecoderEvent, Direction, RejectCause, StreamDecoder};
 use tilt3d_shared_types::LMS_REVOLUTION_NS;
 
+use crate::host_line::{HostLine, HostLineConfig};
 use crate::{Echo, RangeSource, ScanTiming};
 
 /// Type string of BA / 90: 20 characters and a space (lms2xx-protocol.md §3.4:
@@ -241,6 +242,8 @@ pub struct VirtualLmsConfig {
     pub seed: u64,
     /// Keep a [`SentScan`] record of every B0 (tests compare with what arrived).
     pub record_scans: bool,
+    /// The line to the host: its receive buffer and an optional USB adapter.
+    pub line: HostLineConfig,
 }
 
 impl VirtualLmsConfig {
@@ -260,6 +263,7 @@ impl VirtualLmsConfig {
             faults: FaultConfig::default(),
             seed: 0x4C4D_5332_3931,
             record_scans: false,
+            line: HostLineConfig::default(),
         }
     }
 }
@@ -296,16 +300,65 @@ pub struct DeviceStats {
     pub scans_sent: u64,
     /// Streamed scans skipped because the line was busy.
     pub scans_skipped: u64,
+    /// Bytes put on the wire.
     pub bytes_sent: u64,
     pub bytes_corrupted: u64,
     pub bytes_dropped: u64,
-    /// Bytes the pty would not take (host not reading).
-    pub bytes_overflowed: u64,
+    /// Bytes lost because the host left its receive buffer full (an overrun).
+    pub bytes_overrun: u64,
+    /// Separate overrun episodes.
+    pub overrun_events: u64,
+    /// Pty writes refused or short (retried, nothing lost).
+    pub pty_refusals: u64,
+    /// The largest backlog the host left unread, bytes.
+    pub max_host_backlog: u64,
     pub garbage_bursts: u64,
     pub crc_corruptions: u64,
     pub power_ons: u64,
     /// Host bytes garbled by a line-speed mismatch.
     pub mismatched_bytes: u64,
+}
+
+impl DeviceStats {
+    /// The counters by name, as the simulator's heartbeat carries them.
+    pub fn counters(&self) -> [(&'static str, u64); 12] {
+        [
+            ("lms_requests", self.requests),
+            ("lms_scans_sent", self.scans_sent),
+            ("lms_scans_skipped", self.scans_skipped),
+            ("lms_bytes_sent", self.bytes_sent),
+            ("lms_bytes_overrun", self.bytes_overrun),
+            ("lms_overrun_events", self.overrun_events),
+            ("lms_pty_refusals", self.pty_refusals),
+            ("lms_max_host_backlog", self.max_host_backlog),
+            ("lms_bytes_dropped", self.bytes_dropped),
+            ("lms_bytes_corrupted", self.bytes_corrupted),
+            ("lms_crc_corruptions", self.crc_corruptions),
+            ("lms_naks_sent", self.naks_sent),
+        ]
+    }
+}
+
+impl std::fmt::Display for DeviceStats {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} requests, {} scans sent ({} skipped: line busy), {} bytes on the wire, \
+             {} lost to host overruns in {} episodes (largest host backlog {} B), \
+             {} pty refusals retried, {} bytes dropped and {} corrupted by injected faults, {} CRCs corrupted",
+            self.requests,
+            self.scans_sent,
+            self.scans_skipped,
+            self.bytes_sent,
+            self.bytes_overrun,
+            self.overrun_events,
+            self.max_host_backlog,
+            self.pty_refusals,
+            self.bytes_dropped,
+            self.bytes_corrupted,
+            self.crc_corruptions
+        )
+    }
 }
 
 /// What the device is doing, for tests.
@@ -538,6 +591,7 @@ struct Device {
     echoes: Vec<Echo>,
     faults: FaultConfig,
     stalled: bool,
+    line: HostLine,
 }
 
 impl Device {
@@ -545,6 +599,7 @@ impl Device {
         let rng = ChaCha8Rng::seed_from_u64(cfg.seed);
         let eeprom = cfg.initial_config;
         let faults = cfg.faults;
+        let line = HostLine::new(cfg.line);
         Self {
             cfg,
             source,
@@ -569,6 +624,7 @@ impl Device {
             echoes: vec![Echo::OutOfRange; MAX_SCAN_VALUES],
             faults,
             stalled: false,
+            line,
         }
     }
 
@@ -611,6 +667,7 @@ impl Device {
         self.queue.clear();
         self.active = None;
         self.scan_jobs.clear();
+        self.line.clear();
         self.decoder.reset();
         self.publish_snapshot();
     }
@@ -679,6 +736,7 @@ impl Device {
             if !stalled {
                 self.time_work(now);
             }
+            self.flush_line(now);
             let wait_ns = self.next_due_ns(now).saturating_sub(monotonic_ns()).min(5_000_000);
             let Some(pty) = self.pty.as_mut() else { continue };
             let _ = pty.master.set_timeout(Duration::from_nanos(wait_ns));
@@ -1053,7 +1111,7 @@ impl Device {
             if done > a.offset {
                 let from = a.offset;
                 a.offset = done;
-                self.write_bytes(from, done);
+                self.write_bytes(from, done, now);
             }
             let Some(a) = self.active.as_ref() else { return };
             if a.offset < a.item.bytes.len() {
@@ -1084,7 +1142,7 @@ impl Device {
     }
 
     /// Puts bytes `from..to` of the active item on the wire, with byte faults.
-    fn write_bytes(&mut self, from: usize, to: usize) {
+    fn write_bytes(&mut self, from: usize, to: usize, now: u64) {
         let mismatch = self.line_mismatch();
         let f = self.faults;
         let mut chunk = [0u8; 256];
@@ -1114,25 +1172,43 @@ impl Device {
                 }
                 a.faults += (dropped + corrupted) as u32;
             }
-            let written = match self.pty.as_mut() {
-                Some(p) => {
-                    let _ = p.master.set_timeout(Duration::ZERO);
-                    // Non-blocking: what the pty does not take is lost, as on a
-                    // line nobody listens to.
-                    io::Write::write(&mut p.master, &chunk[..n]).unwrap_or(0)
-                }
-                None => 0,
-            };
+            // On the wire whoever listens: the line model decides what the
+            // host's buffer keeps (host_line.rs).
+            let unread = self.host_unread();
+            self.line.clock_in(&chunk[..n], now, unread);
             let mut s = lock(&self.shared.stats);
-            s.bytes_sent += written as u64;
-            s.bytes_overflowed += (n - written) as u64;
+            s.bytes_sent += n as u64;
             s.bytes_dropped += dropped;
             s.bytes_corrupted += corrupted;
         }
     }
 
+    /// What the host has not read from the pty yet.
+    fn host_unread(&self) -> usize {
+        self.pty.as_ref().and_then(|p| p.slave.bytes_to_read().ok()).map_or(0, |n| n as usize)
+    }
+
+    /// Hands the pty what the line has delivered, and mirrors the line's counters.
+    fn flush_line(&mut self, now: u64) {
+        let unread = self.host_unread();
+        let Some(p) = self.pty.as_mut() else { return };
+        let _ = p.master.set_timeout(Duration::ZERO);
+        if let Err(e) = self.line.flush(now, &mut p.master, unread) {
+            tracing::warn!(error = %e, "virtual LMS291 cannot write to its pty");
+        }
+        let l = self.line.stats();
+        let mut s = lock(&self.shared.stats);
+        s.bytes_overrun = l.overrun;
+        s.overrun_events = l.overrun_events;
+        s.pty_refusals = l.pty_refusals;
+        s.max_host_backlog = l.max_backlog;
+    }
+
     fn next_due_ns(&self, now: u64) -> u64 {
         let mut due = now + 5_000_000;
+        if let Some(t) = self.line.next_due_ns(now) {
+            due = due.min(t);
+        }
         if let Some(a) = &self.active {
             // At most ~1 ms of line time per write, at least one byte.
             let per_ms = (1_000_000 / a.byte_ns.max(1)).max(1) as usize;

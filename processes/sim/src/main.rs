@@ -9,6 +9,7 @@ use tilt3d_config::RobotConfig;
 use tilt3d_sim::Scenario;
 use tilt3d_sim::offline::{OfflineOptions, run_offline};
 use tilt3d_sim::scenario::{BUNDLED, DEFAULT_SCENARIO};
+use tilt3d_sim_devices::host_line::{HostLineConfig, UsbSerialAdapter};
 
 /// Simulated worlds for tilt3d. SCENARIO is a scenario file (interfaces.md)
 /// or the name of a bundled one: obstacle-course (default), mixed-pixel-edge,
@@ -61,6 +62,13 @@ enum Command {
         /// Keep running after the scenario's duration (until Ctrl-C).
         #[arg(long)]
         forever: bool,
+        /// The group's robot configuration: the simulator then takes the
+        /// `sim` real-time priority and publishes the devices' counters on
+        /// the group's heartbeat (shown by `tilt3d-status`).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        #[command(flatten)]
+        line: LineArgs,
     },
     /// Start only the virtual LMS291 on a pty symlinked at --link.
     Lms291 {
@@ -70,11 +78,41 @@ enum Command {
         /// Ranges from this scenario's world (default: a fixed test scene).
         #[arg(long)]
         scenario: Option<String>,
+        /// The group's robot configuration (real-time priority, heartbeat).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        #[command(flatten)]
+        line: LineArgs,
     },
     /// Check a scenario file and print what it contains.
     Check { scenario: String },
     /// List the bundled scenarios.
     List,
+}
+
+/// The serial line between the virtual LMS291 and its host.
+#[derive(Debug, Clone, Copy, clap::Args)]
+struct LineArgs {
+    /// The host's receive buffer (UART + tty layer), bytes: only bytes
+    /// beyond it are lost, as a real overrun.
+    #[arg(long, default_value_t = tilt3d_sim_devices::host_line::DEFAULT_HOST_BUFFER_BYTES as u32,
+          value_parser = clap::value_parser!(u32).range(64..=1_048_576))]
+    host_buffer_bytes: u32,
+    /// A USB–serial adapter (FTDI-style, 62-byte packets) between the line
+    /// and the host, with this latency timer in ms (FTDI default 16).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=255))]
+    usb_adapter_latency_ms: Option<u32>,
+}
+
+impl LineArgs {
+    fn config(self) -> HostLineConfig {
+        HostLineConfig {
+            host_buffer_bytes: self.host_buffer_bytes as usize,
+            adapter: self
+                .usb_adapter_latency_ms
+                .map(|ms| UsbSerialAdapter { latency_timer_ms: ms, ..UsbSerialAdapter::FTDI_DEFAULT }),
+        }
+    }
 }
 
 fn main() -> anyhow::Result<()> {
@@ -121,7 +159,7 @@ fn main() -> anyhow::Result<()> {
             );
             Ok(())
         }
-        Command::Online { scenario, lms_link, turntable_link, base_link, start_delay_s, forever } => {
+        Command::Online { scenario, lms_link, turntable_link, base_link, start_delay_s, forever, config, line } => {
             let s = Scenario::resolve(&scenario)?;
             anyhow::ensure!(
                 start_delay_s.is_finite() && (0.0..=600.0).contains(&start_delay_s),
@@ -133,13 +171,16 @@ fn main() -> anyhow::Result<()> {
                 base_link,
                 start_delay: std::time::Duration::from_secs_f64(start_delay_s),
                 stop_at_end: !forever,
+                line: line.config(),
+                robot: config.as_deref().map(RobotConfig::load).transpose()?,
             };
             tilt3d_sim::online::run_online(&s, &opts)?;
             Ok(())
         }
-        Command::Lms291 { link, scenario } => {
+        Command::Lms291 { link, scenario, config, line } => {
             let s = scenario.as_deref().map(Scenario::resolve).transpose()?;
-            tilt3d_sim::online::run_lms291_only(s.as_ref(), &link)?;
+            let robot = config.as_deref().map(RobotConfig::load).transpose()?;
+            tilt3d_sim::online::run_lms291_only(s.as_ref(), &link, line.config(), robot.as_ref())?;
             Ok(())
         }
         Command::Check { scenario } => {
