@@ -1,10 +1,32 @@
 #!/usr/bin/env bash
-# The README's test command: builds every binary first (the integration
-# tests start the real processes), then runs every test of the workspace.
+# The README's test command: installs what the tests need, builds every
+# binary (the integration tests start the real processes), then runs every
+# test of the workspace. Arguments go to `cargo test` (e.g. a test name).
+#
+#   tests/run-all.sh            everything (what CI runs)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-# tests/tests/viz.rs checks a recording with Python's MCAP readers and the
-# live view with Foxglove's Node client (tests/viz/): fetch them once.
+
+# Outside clients the tests run against, and tools they use:
+#   mrpt-apps  MRPT's LMS2xx driver (rawlog-grabber) reads the virtual LMS291
+#   systemd    systemd-analyze verifies the units in deploy/
+#   nodejs npm Foxglove's WebSocket client watches the live view (tests/viz/)
+need_debs=()
+command -v rawlog-grabber >/dev/null 2>&1 || need_debs+=(mrpt-apps)
+command -v systemd-analyze >/dev/null 2>&1 || need_debs+=(systemd)
+command -v npm >/dev/null 2>&1 || need_debs+=(nodejs npm)
+if [ ${#need_debs[@]} -gt 0 ]; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+    echo "== installing Debian packages: ${need_debs[*]}"
+    (apt-get update -qq && apt-get install -y -qq --no-install-recommends "${need_debs[@]}" >/dev/null) \
+      || echo "warning: could not install ${need_debs[*]}; the tests that use them will fail" >&2
+  else
+    echo "warning: missing Debian packages: ${need_debs[*]} (install them as root:" \
+      "apt-get install --no-install-recommends ${need_debs[*]}); the tests that use them will fail" >&2
+  fi
+fi
+
+# Python's MCAP readers check the recording (tests/tests/viz.rs).
 if ! python3 -c "import mcap, mcap_protobuf, foxglove_schemas_protobuf" >/dev/null 2>&1; then
   python3 -m pip install --quiet --disable-pip-version-check --root-user-action=ignore \
     mcap==1.6.0 mcap-protobuf-support==0.6.0 foxglove-schemas-protobuf==0.4.0 \

@@ -29,7 +29,11 @@ enum Cmd {
     TransportChild(transport::ChildArgs),
 }
 
-fn main() -> Result<()> {
+fn main() -> std::process::ExitCode {
+    tilt3d_common::cli::exit_code(run())
+}
+
+fn run() -> Result<()> {
     let cli = Cli::parse();
     // Progress of the bench at info; everyone else (iceoryx2, the common plumbing) at warn.
     tilt3d_common::logging::init("bench", "warn,tilt3d_bench=info,iceoryx2_bb_loggers=error");

@@ -13,6 +13,7 @@
 //! (`SignalHandlingMode::HandleTerminationRequests`); WaitSet loops return
 //! on them and other loops ask [`ipc::Ipc::shutdown_requested`].
 
+pub mod cli;
 pub mod clock;
 pub mod heartbeat;
 pub mod ipc;

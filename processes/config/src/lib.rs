@@ -17,7 +17,10 @@ mod scanner;
 mod turntable;
 mod validate;
 
-pub use mapping::{BlindAreaPolicy, DafConfig, FlatnessConfig, GridConfig, MapperConfig, SigmaPolicy, SmoothingConfig};
+pub use mapping::{
+    BlindAreaPolicy, CheckpointPolicy, DafConfig, FlatnessConfig, GridConfig, MapperConfig, SigmaPolicy,
+    SmoothingConfig,
+};
 pub use mount::MountConfig;
 pub use process::{IpcConfig, LogConfig, PoseConfig, RealtimeConfig};
 pub use scanner::{AcquisitionMode, ScannerConfig, ScannerUnit};

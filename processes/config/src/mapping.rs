@@ -256,8 +256,14 @@ pub struct MapperConfig {
     pub checkpoint_path: PathBuf,
     /// Checkpoint period, s.
     pub checkpoint_period_s: f64,
-    /// Map export directory written at exit and on request.
+    /// Map export directory written at exit and on request (replaced whole:
+    /// a reader never sees old and new files mixed).
     pub export_dir: PathBuf,
+    /// What to do with a checkpoint that cannot be loaded (truncated,
+    /// corrupt, or written with another grid): `set-aside` renames it to
+    /// `<path>.rejected-<unix s>` with a warning and starts empty; `refuse`
+    /// stops the mapper with an error naming it. It is never overwritten.
+    pub on_incompatible_checkpoint: CheckpointPolicy,
     /// Turntable/pose samples older than this before a beam are stale, ms.
     pub max_state_age_ms: f64,
     /// Per-cycle processing budget, ms; over it the mapper degrades (skips
@@ -269,12 +275,23 @@ pub struct MapperConfig {
     pub degraded_near_radius_m: f64,
 }
 
+/// What the mapper does with a checkpoint it cannot load.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CheckpointPolicy {
+    /// Rename it aside (`<path>.rejected-<unix s>`), warn, start empty.
+    SetAside,
+    /// Stop with an error naming the file.
+    Refuse,
+}
+
 impl Default for MapperConfig {
     fn default() -> Self {
         Self {
             checkpoint_path: PathBuf::from("tilt3d-map.ckpt"),
             checkpoint_period_s: 5.0,
             export_dir: PathBuf::from("tilt3d-map"),
+            on_incompatible_checkpoint: CheckpointPolicy::SetAside,
             max_state_age_ms: 50.0,
             cycle_budget_ms: 20.0,
             degraded_near_radius_m: 2.5,
@@ -285,6 +302,12 @@ impl Default for MapperConfig {
 impl Validate for MapperConfig {
     fn validate(&self, v: &mut Violations) {
         v.range("checkpoint_period_s", self.checkpoint_period_s, 0.1, 3600.0);
+        if self.checkpoint_path.as_os_str().is_empty() || self.checkpoint_path.file_name().is_none() {
+            v.push("checkpoint_path", format!("{:?} must name a file", self.checkpoint_path));
+        }
+        if self.export_dir.as_os_str().is_empty() || self.export_dir.file_name().is_none() {
+            v.push("export_dir", format!("{:?} must name a directory", self.export_dir));
+        }
         v.range("max_state_age_ms", self.max_state_age_ms, 1.0, 1000.0);
         v.range("cycle_budget_ms", self.cycle_budget_ms, 1.0, 1000.0);
         v.range("degraded_near_radius_m", self.degraded_near_radius_m, 0.5, 100.0);

@@ -50,14 +50,14 @@ impl Violations {
     /// `key` must be a finite number in `[lo, hi]`.
     pub fn range(&mut self, key: &str, value: f64, lo: f64, hi: f64) {
         if !value.is_finite() || value < lo || value > hi {
-            self.push(key, format!("{value} is outside [{lo}, {hi}]"));
+            self.push(key, format!("{} is outside [{}, {}]", Num(value), Num(lo), Num(hi)));
         }
     }
 
     /// `key` must be finite and > 0.
     pub fn positive(&mut self, key: &str, value: f64) {
         if !value.is_finite() || value <= 0.0 {
-            self.push(key, format!("{value} must be a finite number > 0"));
+            self.push(key, format!("{} must be a finite number > 0", Num(value)));
         }
     }
 
@@ -85,4 +85,34 @@ impl Violations {
 /// A configuration section that checks its own values.
 pub trait Validate {
     fn validate(&self, v: &mut Violations);
+}
+
+/// A number as a person reads it in an error: `1e300`, not 301 digits;
+/// `0.5` and `40` as they are.
+#[derive(Debug, Clone, Copy)]
+pub struct Num(pub f64);
+
+impl fmt::Display for Num {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let a = self.0.abs();
+        if self.0.is_finite() && a != 0.0 && !(1e-4..1e7).contains(&a) {
+            write!(f, "{:e}", self.0)
+        } else {
+            write!(f, "{}", self.0)
+        }
+    }
+}
+
+#[cfg(test)]
+mod num_tests {
+    use super::Num;
+
+    #[test]
+    fn extreme_numbers_print_short() {
+        assert_eq!(Num(1e300).to_string(), "1e300");
+        assert_eq!(Num(-2.5e-12).to_string(), "-2.5e-12");
+        assert_eq!(Num(0.5).to_string(), "0.5");
+        assert_eq!(Num(40.0).to_string(), "40");
+        assert_eq!(Num(f64::NAN).to_string(), "NaN");
+    }
 }

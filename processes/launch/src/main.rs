@@ -34,7 +34,11 @@ fn default_plan() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../deploy/sim/launch.toml")
 }
 
-fn main() -> Result<()> {
+fn main() -> std::process::ExitCode {
+    tilt3d_common::cli::exit_code(run())
+}
+
+fn run() -> Result<()> {
     let cli = Cli::parse();
     tilt3d_common::logging::init("launch", "info,iceoryx2_bb_loggers=warn");
     let plan =

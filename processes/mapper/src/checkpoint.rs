@@ -18,7 +18,6 @@
 //! keep an obstacle that left before the restart until its cell is observed
 //! again. Version 1 files (no pending layer) still load, with none pending.
 
-use std::io::Write;
 use std::path::Path;
 
 use crate::MapperError;
@@ -222,18 +221,10 @@ pub fn decode_into(bytes: &[u8], grid: &mut ElevationGrid) -> Result<(), Checkpo
     Ok(())
 }
 
-/// Writes `grid`'s checkpoint to `path` atomically (temp file + rename).
+/// Writes `grid`'s checkpoint to `path` atomically (tilt3d-files).
 pub fn save(grid: &ElevationGrid, path: &Path) -> Result<(), MapperError> {
     let bytes = encode(grid);
-    let tmp = path.with_extension("tmp");
-    let io = |p: &Path| {
-        let p = p.to_path_buf();
-        move |e| MapperError::Io { path: p, source: e }
-    };
-    let mut f = std::fs::File::create(&tmp).map_err(io(&tmp))?;
-    f.write_all(&bytes).map_err(io(&tmp))?;
-    f.sync_all().map_err(io(&tmp))?;
-    std::fs::rename(&tmp, path).map_err(io(path))?;
+    tilt3d_files::write_atomic(path, &bytes)?;
     tracing::info!(path = %path.display(), bytes = bytes.len(), chunks = grid.chunk_count(), "map checkpoint written");
     Ok(())
 }

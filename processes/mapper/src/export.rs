@@ -55,14 +55,16 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> MapperError + '_ {
 }
 
 /// Writes the map export of `grid` into `dir` (created if missing): the
-/// bounding box of every cell with a known height or obstacle memory.
+/// bounding box of every cell with a known height or obstacle memory. Each
+/// file is written atomically; a caller that replaces a whole export at once
+/// writes into a `tilt3d_files::StagedDir`.
 pub fn write_map_export(
     grid: &ElevationGrid,
     dir: &Path,
     stamp_ns: u64,
     robot: &PlanarPose,
 ) -> Result<(), MapperError> {
-    std::fs::create_dir_all(dir).map_err(io(dir))?;
+    tilt3d_files::ensure_dir(dir)?;
     let (m0, n0, rows, cols) = grid.known_extent_cells().unwrap_or((0, 0, 0, 0));
     let mut elevation = vec![f32::NAN; rows * cols];
     let mut obstacle = vec![tilt3d_shared_types::OBSTACLE_UNKNOWN; rows * cols];
@@ -88,8 +90,7 @@ pub fn write_map_export(
     };
     let text = serde_json::to_string_pretty(&meta)
         .map_err(|e| MapperError::Json { path: dir.join("meta.json"), message: e.to_string() })?;
-    let p = dir.join("meta.json");
-    std::fs::write(&p, text).map_err(io(&p))?;
+    tilt3d_files::write_atomic(&dir.join("meta.json"), text.as_bytes())?;
     tracing::info!(dir = %dir.display(), rows, cols, m0, n0, "map export written");
     Ok(())
 }
@@ -148,7 +149,7 @@ impl BeamLog {
 
     /// Writes the three beam files into `dir` (created if missing).
     pub fn write(&self, dir: &Path) -> Result<(), MapperError> {
-        std::fs::create_dir_all(dir).map_err(io(dir))?;
+        tilt3d_files::ensure_dir(dir)?;
         let s = self.rows();
         let w = if s == 0 { 361 } else { self.width };
         npy::write(&dir.join("beams_seq.npy"), &[s], &self.seq)?;

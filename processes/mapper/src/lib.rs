@@ -45,6 +45,8 @@ pub enum MapperError {
     #[error("{path}: {source}")]
     Io { path: std::path::PathBuf, source: std::io::Error },
     #[error(transparent)]
+    File(#[from] tilt3d_files::FileError),
+    #[error(transparent)]
     Npy(#[from] npy::NpyError),
     #[error("{path}: {message}")]
     Json { path: std::path::PathBuf, message: String },

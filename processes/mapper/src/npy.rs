@@ -38,6 +38,8 @@ npy_elem!(u64, "<u8");
 pub enum NpyError {
     #[error("{path}: {source}")]
     Io { path: PathBuf, source: std::io::Error },
+    #[error(transparent)]
+    File(#[from] tilt3d_files::FileError),
     #[error("{path}: not a .npy file (bad magic)")]
     BadMagic { path: PathBuf },
     #[error("{path}: unsupported .npy version {major}.{minor}")]
@@ -67,37 +69,55 @@ fn shape_literal(shape: &[usize]) -> String {
     }
 }
 
-/// The complete v1.0 file image of `data` with `shape`.
-pub fn to_bytes<T: NpyElement>(shape: &[usize], data: &[T]) -> Result<Vec<u8>, NpyError> {
-    let expected: usize = shape.iter().product();
-    if expected != data.len() {
-        return Err(NpyError::ShapeMismatch { shape: shape.to_vec(), expected, got: data.len() });
+/// The v1.0 header of an array of `T` with `shape` holding `len` elements.
+fn header<T: NpyElement>(shape: &[usize], len: usize) -> Result<Vec<u8>, NpyError> {
+    let expected = element_count(shape);
+    if expected != Some(len) {
+        return Err(NpyError::ShapeMismatch {
+            shape: shape.to_vec(),
+            expected: expected.unwrap_or(usize::MAX),
+            got: len,
+        });
     }
     let dict = format!("{{'descr': '{}', 'fortran_order': False, 'shape': {}, }}", T::DESCR, shape_literal(shape));
     // 6 magic + 2 version + 2 length + header (incl. the final '\n') ≡ 0 mod 64.
     let unpadded = 10 + dict.len() + 1;
     let pad = (64 - unpadded % 64) % 64;
     let header_len = dict.len() + pad + 1;
-    let mut out = Vec::with_capacity(10 + header_len + std::mem::size_of_val(data));
+    let mut out = Vec::with_capacity(10 + header_len);
     out.extend_from_slice(b"\x93NUMPY\x01\x00");
     out.extend_from_slice(&(header_len as u16).to_le_bytes());
     out.extend_from_slice(dict.as_bytes());
     out.extend(std::iter::repeat_n(b' ', pad));
     out.push(b'\n');
-    // Pod types on a little-endian host are their own little-endian image.
-    #[cfg(target_endian = "big")]
-    compile_error!("the npy writer assumes a little-endian host");
+    Ok(out)
+}
+
+/// The number of elements of `shape`, `None` when it overflows.
+fn element_count(shape: &[usize]) -> Option<usize> {
+    shape.iter().try_fold(1usize, |a, &d| a.checked_mul(d))
+}
+
+// Pod types on a little-endian host are their own little-endian image.
+#[cfg(target_endian = "big")]
+compile_error!("the npy writer assumes a little-endian host");
+
+/// The complete v1.0 file image of `data` with `shape`.
+pub fn to_bytes<T: NpyElement>(shape: &[usize], data: &[T]) -> Result<Vec<u8>, NpyError> {
+    let mut out = header::<T>(shape, data.len())?;
     out.extend_from_slice(bytemuck::cast_slice(data));
     Ok(out)
 }
 
-/// Writes `data` with `shape` to `path`.
+/// Writes `data` with `shape` to `path` atomically (tilt3d-files): a crash
+/// or a full disk leaves the previous file, never a truncated one.
 pub fn write<T: NpyElement>(path: &Path, shape: &[usize], data: &[T]) -> Result<(), NpyError> {
-    let bytes = to_bytes(shape, data)?;
-    let io = |e| NpyError::Io { path: path.to_path_buf(), source: e };
-    let mut f = std::fs::File::create(path).map_err(io)?;
-    f.write_all(&bytes).map_err(io)?;
-    f.sync_all().map_err(io)
+    let head = header::<T>(shape, data.len())?;
+    tilt3d_files::write_atomic_with(path, |w| {
+        w.write_all(&head)?;
+        w.write_all(bytemuck::cast_slice(data))
+    })
+    .map_err(NpyError::from)
 }
 
 /// Parses a `.npy` image; `origin` names it in errors.
@@ -154,13 +174,14 @@ pub fn from_bytes<T: NpyElement>(bytes: &[u8], origin: &Path) -> Result<NpyArray
                 .map_err(|_| NpyError::Header { path: path.clone(), what: format!("shape entry {part:?}") })?,
         );
     }
-    let count: usize = shape.iter().product();
-    let size = std::mem::size_of::<T>();
+    // Bound the declared size by the file before allocating: a header that
+    // claims (2³², 2³²) is refused, not wrapped to 0 or allocated.
     let start = hstart + hlen;
-    let need = count
-        .checked_mul(size)
-        .ok_or_else(|| NpyError::Header { path: path.clone(), what: "shape overflows".into() })?;
-    let Some(raw) = bytes.get(start..start + need) else {
+    let need = element_count(&shape)
+        .and_then(|count| count.checked_mul(std::mem::size_of::<T>()))
+        .ok_or_else(|| NpyError::Header { path: path.clone(), what: format!("shape {shape:?} overflows") })?;
+    let count = need / std::mem::size_of::<T>();
+    let Some(raw) = start.checked_add(need).and_then(|end| bytes.get(start..end)) else {
         return Err(NpyError::Truncated {
             path,
             what: format!("{} data bytes of {need}", bytes.len().saturating_sub(start)),
@@ -231,5 +252,29 @@ mod tests {
         let e = from_bytes::<f32>(b"PK\x03\x04 not numpy at all", p).unwrap_err().to_string();
         assert!(e.contains("bad magic"), "{e}");
         assert!(matches!(to_bytes(&[2, 2], &[1u8; 3]), Err(NpyError::ShapeMismatch { .. })));
+    }
+
+    /// A v1.0 file with `dict` as its header and `data` after it.
+    fn forged(dict: &str, data: &[u8]) -> Vec<u8> {
+        let mut head = dict.to_string();
+        while !(10 + head.len() + 1).is_multiple_of(64) {
+            head.push(' ');
+        }
+        head.push('\n');
+        [&b"\x93NUMPY\x01\x00"[..], &(head.len() as u16).to_le_bytes(), head.as_bytes(), data].concat()
+    }
+
+    #[test]
+    fn declared_sizes_are_bounded_by_the_file_before_allocating() {
+        let p = Path::new("o.npy");
+        let dict = |shape: &str| format!("{{'descr': '|i1', 'fortran_order': False, 'shape': {shape}, }}");
+        // The forging is right: a true shape reads.
+        assert_eq!(from_bytes::<i8>(&forged(&dict("(1, 1)"), &[5]), p).unwrap().data, vec![5]);
+        // 2³² × 2³² wraps to 0 in usize: refused, not read as an empty array.
+        let e = from_bytes::<i8>(&forged(&dict("(4294967296, 4294967296)"), &[0]), p).unwrap_err().to_string();
+        assert!(e.contains("overflows"), "{e}");
+        // A huge but representable size is refused by the file's length, not allocated.
+        let e = from_bytes::<i8>(&forged(&dict("(99999999999,)"), &[0]), p).unwrap_err().to_string();
+        assert!(e.contains("truncated"), "{e}");
     }
 }

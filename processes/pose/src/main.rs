@@ -55,7 +55,11 @@ fn parse_start(s: &str) -> Result<StartPose, String> {
     }
 }
 
-fn main() -> anyhow::Result<()> {
+fn main() -> std::process::ExitCode {
+    tilt3d_common::cli::exit_code(run())
+}
+
+fn run() -> anyhow::Result<()> {
     let args = Args::parse();
     let cfg = tilt3d_config::RobotConfig::load_or_default(args.config.as_deref())?;
     tilt3d_common::logging::init(ROLE, &cfg.log.filter);

@@ -85,7 +85,11 @@ struct Args {
     quiet: bool,
 }
 
-fn main() -> anyhow::Result<()> {
+fn main() -> std::process::ExitCode {
+    tilt3d_common::cli::exit_code(run())
+}
+
+fn run() -> anyhow::Result<()> {
     let args = Args::parse();
     let cfg = RobotConfig::load_or_default(args.config.as_deref()).context("loading the configuration")?;
     tilt3d_common::logging::init("tilt3d-replay", &cfg.log.filter);

@@ -30,7 +30,11 @@ struct Args {
     device: Option<PathBuf>,
 }
 
-fn main() -> anyhow::Result<()> {
+fn main() -> std::process::ExitCode {
+    tilt3d_common::cli::exit_code(run())
+}
+
+fn run() -> anyhow::Result<()> {
     let args = Args::parse();
     let cfg = tilt3d_common::load_config(args.config.as_deref())?;
     tilt3d_common::logging::init(ROLE, &cfg.log.filter);

@@ -129,7 +129,7 @@ impl HostLine {
     /// host has not read from the pty yet.
     pub fn clock_in(&mut self, bytes: &[u8], now_ns: u64, host_unread: usize) {
         match self.cfg.adapter {
-            None => self.into_host_buffer(bytes, now_ns, host_unread),
+            None => self.put_in_host_buffer(bytes, now_ns, host_unread),
             Some(_) => {
                 if self.adapter_fifo.is_empty() && self.adapter_last_release_ns + self.latency_ns() <= now_ns {
                     // An idle adapter's timer restarts with the first byte it holds.
@@ -163,7 +163,9 @@ impl HostLine {
                     }
                 }
                 Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
-                Err(e) if e.kind() == io::ErrorKind::WouldBlock => {
+                // serialport's TTYPort reports a full pty as TimedOut (it polls
+                // for writability first); a raw fd says WouldBlock.
+                Err(e) if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut) => {
                     self.stats.pty_refusals += 1;
                     break;
                 }
@@ -209,7 +211,7 @@ impl HostLine {
         self.adapter_fifo.drain(..n - kept);
     }
 
-    fn into_host_buffer(&mut self, bytes: &[u8], now_ns: u64, host_unread: usize) {
+    fn put_in_host_buffer(&mut self, bytes: &[u8], now_ns: u64, host_unread: usize) {
         let kept = self.admit(bytes.len(), now_ns, host_unread);
         self.pending.extend(&bytes[..kept]);
     }
@@ -260,7 +262,8 @@ mod tests {
     impl Write for FullPty {
         fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
             if self.room == 0 {
-                return Err(io::ErrorKind::WouldBlock.into());
+                // What serialport's TTYPort returns for a full pty.
+                return Err(io::ErrorKind::TimedOut.into());
             }
             let n = buf.len().min(self.room);
             self.room -= n;

@@ -28,7 +28,11 @@ struct Cli {
     period_ms: u64,
 }
 
-fn main() -> Result<()> {
+fn main() -> std::process::ExitCode {
+    tilt3d_common::cli::exit_code(run())
+}
+
+fn run() -> Result<()> {
     let cli = Cli::parse();
     tilt3d_common::logging::init("status", "warn");
     let cfg = tilt3d_common::load_config(cli.config.as_deref())?;

@@ -43,7 +43,11 @@ fn split_bind(bind: &str) -> Result<(String, u16)> {
     Ok((host.trim_start_matches('[').trim_end_matches(']').to_string(), port))
 }
 
-fn main() -> Result<()> {
+fn main() -> std::process::ExitCode {
+    tilt3d_common::cli::exit_code(run())
+}
+
+fn run() -> Result<()> {
     let cli = Cli::parse();
     // SIGINT/SIGTERM before the iceoryx2 node exists (which then takes them
     // over) must still end with a finished recording, not a killed process.

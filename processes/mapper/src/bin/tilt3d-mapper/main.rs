@@ -35,7 +35,11 @@ struct Cli {
     inject_delay_ms: f64,
 }
 
-fn main() -> Result<()> {
+fn main() -> std::process::ExitCode {
+    tilt3d_common::cli::exit_code(run())
+}
+
+fn run() -> Result<()> {
     let cli = Cli::parse();
     let mut cfg = tilt3d_common::config::RobotConfig::load_or_default(cli.config.as_deref())?;
     // Relative paths in the file are relative to the file, not to the working directory.

@@ -81,16 +81,11 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
 
     let mut mapper = Mapper::new(cfg)?;
     let ckpt_path = cfg.mapper.checkpoint_path.clone();
-    let mut resume_at = ResumePoint::default();
-    if !opts.fresh && ckpt_path.exists() {
-        match resume::load(&mut mapper, &ckpt_path) {
-            Ok(at) => {
-                resume_at = at;
-                tracing::info!(checkpoint = %ckpt_path.display(), last_seq = at.last_seq, "resumed from checkpoint");
-            }
-            Err(e) => tracing::error!(error = %format!("{e:#}"), "checkpoint unusable: starting with an empty map"),
-        }
-    }
+    let resume_at = if opts.fresh {
+        ResumePoint::default()
+    } else {
+        resume::resume(&mut mapper, &ckpt_path, cfg.mapper.on_incompatible_checkpoint)?
+    };
     let mut beam_log = (opts.beam_log_scans > 0).then(BeamLog::new);
     let mut gate = StateGate::default();
 
@@ -108,6 +103,7 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
     let (mut tile_known, mut tile_obstacles) = (0u64, 0u64);
     let mut last_done = resume_at;
     let (mut first_batch, mut shed_scans) = (true, 0u64);
+    let (mut checkpoint_failures, mut export_failures) = (0u64, 0u64);
     let mut scan_batch: Vec<ScanPacket> = Vec::with_capacity(cfg.ipc.scan_history + 4);
 
     // The loop's counters for mapper_stats.json, as they stand.
@@ -248,11 +244,15 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
         if last_checkpoint.elapsed() >= checkpoint_period {
             last_checkpoint = Instant::now();
             if let Err(e) = resume::save(&mapper, last_done, &ckpt_path, &mut checkpoint_buf) {
+                checkpoint_failures += 1;
                 tracing::error!(error = %format!("{e:#}"), "checkpoint failed");
             }
         }
-        if tilt3d_common::signals::take_usr1() {
-            write_export(&mapper, cfg, beam_log.as_ref(), &latency, loop_stats!());
+        if tilt3d_common::signals::take_usr1()
+            && let Err(e) = write_export(&mapper, cfg, beam_log.as_ref(), &latency, loop_stats!())
+        {
+            export_failures += 1;
+            tracing::error!(error = %format!("{e:#}"), "map export failed");
         }
         let c = *mapper.counters();
         let lat = latency.summary();
@@ -273,6 +273,8 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
             ("missed_deadlines", missed_deadlines),
             ("producer_restarts", producer_restarts),
             ("replay_skipped", skipped_replayed),
+            ("checkpoint_failures", checkpoint_failures),
+            ("export_failures", export_failures),
         ])?;
     }
 
@@ -284,11 +286,17 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
     {
         let _ = log.push(report);
     }
-    if let Err(e) = resume::save(&mapper, last_done, &ckpt_path, &mut checkpoint_buf) {
-        tracing::error!(error = %format!("{e:#}"), "final checkpoint failed");
+    // Both are attempted; either failing makes the exit non-zero, naming what is missing.
+    let checkpoint = resume::save(&mapper, last_done, &ckpt_path, &mut checkpoint_buf);
+    let export = write_export(&mapper, cfg, beam_log.as_ref(), &latency, loop_stats!());
+    match (checkpoint, export) {
+        (Ok(()), Ok(())) => Ok(()),
+        (Err(c), Ok(())) => Err(c.context("the final checkpoint was not written")),
+        (Ok(()), Err(x)) => Err(x.context("the final map export was not written")),
+        (Err(c), Err(x)) => {
+            Err(x.context(format!("the final map export was not written, nor the final checkpoint ({c:#})")))
+        }
     }
-    write_export(&mapper, cfg, beam_log.as_ref(), &latency, loop_stats!());
-    Ok(())
 }
 
 /// Counters of the process loop (not the mapping core) for mapper_stats.json.
@@ -301,17 +309,21 @@ struct LoopStats {
     gate: GateCounters,
 }
 
-fn write_export(mapper: &Mapper, cfg: &RobotConfig, beams: Option<&BeamLog>, latency: &LatencyHistogram, l: LoopStats) {
-    let dir = &cfg.mapper.export_dir;
+/// Replaces the export directory whole (map, beam decisions, stats): a
+/// reader sees the previous export or this one, never a mix.
+fn write_export(
+    mapper: &Mapper,
+    cfg: &RobotConfig,
+    beams: Option<&BeamLog>,
+    latency: &LatencyHistogram,
+    l: LoopStats,
+) -> Result<()> {
+    let staged = tilt3d_files::StagedDir::begin(&cfg.mapper.export_dir)?;
+    let dir = staged.path();
     let stamp = monotonic_ns();
-    if let Err(e) = mapper.export_map(dir, stamp) {
-        tracing::error!(dir = %dir.display(), error = %e, "map export failed");
-        return;
-    }
-    if let Some(log) = beams
-        && let Err(e) = log.write(dir)
-    {
-        tracing::error!(dir = %dir.display(), error = %e, "beam decisions export failed");
+    mapper.export_map(dir, stamp)?;
+    if let Some(log) = beams {
+        log.write(dir)?;
     }
     let c = mapper.counters();
     let stats = format!(
@@ -341,8 +353,8 @@ fn write_export(mapper: &Mapper, cfg: &RobotConfig, beams: Option<&BeamLog>, lat
         l.gate.early_release_scans,
         l.gate.queue_overflows
     );
-    if let Err(e) = std::fs::write(dir.join("mapper_stats.json"), stats) {
-        tracing::error!(error = %e, "writing mapper_stats.json failed");
-    }
-    tracing::info!(dir = %dir.display(), "map export written");
+    tilt3d_files::write_atomic(&dir.join("mapper_stats.json"), stats.as_bytes())?;
+    staged.commit()?;
+    tracing::info!(dir = %cfg.mapper.export_dir.display(), "map export written");
+    Ok(())
 }

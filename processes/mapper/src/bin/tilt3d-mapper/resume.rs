@@ -6,10 +6,10 @@
 //! Layout: `T3DMCK02` | last_receive_stamp_ns u64 LE | last_seq u64 LE |
 //! scans_processed_total u64 LE | map checkpoint bytes.
 
-use std::io::Write;
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
+use tilt3d_config::CheckpointPolicy;
 use tilt3d_mapper::Mapper;
 
 const MAGIC: &[u8; 8] = b"T3DMCK02";
@@ -34,16 +34,6 @@ fn image(mapper: &Mapper, at: ResumePoint, buf: &mut Vec<u8>) {
     mapper.checkpoint_bytes_into(buf);
 }
 
-/// Writes `bytes` to `path` atomically: temp file, fsync, rename.
-fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension("tmp");
-    let mut f = std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-    f.write_all(bytes).with_context(|| format!("writing {}", tmp.display()))?;
-    f.sync_all().with_context(|| format!("syncing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
-    Ok(())
-}
-
 /// Writes the checkpoint atomically, encoded into `buf` (kept between
 /// checkpoints, so it grows with the map instead of being allocated each
 /// time). In the loop, not on a thread of its own: a writer thread (at
@@ -51,19 +41,55 @@ fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
 /// idle mode (13 and 14 in 3 minutes, against 14 inline, same build).
 pub fn save(mapper: &Mapper, at: ResumePoint, path: &Path, buf: &mut Vec<u8>) -> Result<()> {
     image(mapper, at, buf);
-    write_atomically(path, buf)
+    Ok(tilt3d_files::write_atomic(path, buf)?)
 }
 
-/// Restores a checkpoint into `mapper`; the error names the file and what is wrong.
-pub fn load(mapper: &mut Mapper, path: &Path) -> Result<ResumePoint> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading checkpoint {}", path.display()))?;
+/// Restores a checkpoint into `mapper`: `None` when there is none; the
+/// error names the file and what is wrong. The grid is replaced only by a
+/// checkpoint that decodes whole.
+pub fn load(mapper: &mut Mapper, path: &Path) -> Result<Option<ResumePoint>> {
+    let bytes = match std::fs::read(path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(e).with_context(|| format!("reading checkpoint {}", path.display())),
+    };
     if bytes.len() < HEADER || &bytes[..8] != MAGIC {
         bail!("checkpoint {} is not a tilt3d mapper checkpoint (bad magic or truncated header)", path.display());
     }
     let word = |i: usize| u64::from_le_bytes(bytes[i..i + 8].try_into().unwrap_or([0; 8]));
     let at = ResumePoint { last_receive_stamp_ns: word(8), last_seq: word(16), scans_processed_total: word(24) };
     mapper.restore_checkpoint_bytes(&bytes[HEADER..]).with_context(|| format!("checkpoint {}", path.display()))?;
-    Ok(at)
+    Ok(Some(at))
+}
+
+/// Loads the checkpoint at `path`, or deals with one that cannot be used
+/// as `policy` says: it is set aside or refused, never left to be
+/// overwritten by the next checkpoint.
+pub fn resume(mapper: &mut Mapper, path: &Path, policy: CheckpointPolicy) -> Result<ResumePoint> {
+    let e = match load(mapper, path) {
+        Ok(Some(at)) => {
+            tracing::info!(checkpoint = %path.display(), last_seq = at.last_seq, "resumed from checkpoint");
+            return Ok(at);
+        }
+        Ok(None) => return Ok(ResumePoint::default()),
+        Err(e) => e,
+    };
+    match policy {
+        CheckpointPolicy::Refuse => bail!(
+            "{e:#}. The file is kept as it is: move it away, start with --fresh, or set \
+             mapper.on_incompatible_checkpoint = \"set-aside\""
+        ),
+        CheckpointPolicy::SetAside => {
+            let kept = tilt3d_files::set_aside(path)
+                .with_context(|| format!("{e:#}; and it cannot be set aside, so the mapper stops"))?;
+            tracing::warn!(
+                error = %format!("{e:#}"),
+                kept_as = %kept.display(),
+                "checkpoint unusable: set aside (not overwritten); starting with an empty map"
+            );
+            Ok(ResumePoint::default())
+        }
+    }
 }
 
 #[cfg(test)]
@@ -87,7 +113,7 @@ mod tests {
             save(&m, at, &path, &mut buf).unwrap();
         }
         let mut back = Mapper::new(&RobotConfig::default()).unwrap();
-        assert_eq!(load(&mut back, &path).unwrap().last_seq, 7, "the last save wins");
+        assert_eq!(load(&mut back, &path).unwrap().expect("a checkpoint").last_seq, 7, "the last save wins");
         let cell = back.grid().cell_of(0.5, 0.2).unwrap();
         assert_eq!(back.grid().raw_m(cell.0, cell.1), m.grid().raw_m(cell.0, cell.1));
         assert!(!dir.path().join("mapper.tmp").exists(), "no temp file left");
