@@ -10,12 +10,13 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+pub mod limits;
 mod mapping;
 mod mount;
 mod process;
 mod scanner;
 mod turntable;
-mod validate;
+pub mod validate;
 
 pub use mapping::{
     BlindAreaPolicy, CheckpointPolicy, DafConfig, FlatnessConfig, GridConfig, MapperConfig, SigmaPolicy,

@@ -114,8 +114,8 @@ impl Default for GridConfig {
 
 impl Validate for GridConfig {
     fn validate(&self, v: &mut Violations) {
-        v.range("cell_m", self.cell_m, 0.005, 1.0);
-        v.range("height_step_m", self.height_step_m, 0.001, 0.5);
+        v.range("cell_m", self.cell_m, crate::limits::CELL_M.0, crate::limits::CELL_M.1);
+        v.range("height_step_m", self.height_step_m, crate::limits::HEIGHT_STEP_M.0, crate::limits::HEIGHT_STEP_M.1);
         v.range("chunk_cells", f64::from(self.chunk_cells), 8.0, 1024.0);
         if !self.chunk_cells.is_power_of_two() {
             // Chunk coordinates are floor(m / side) by arithmetic shift.

@@ -81,7 +81,7 @@ impl Default for ScannerConfig {
 
 impl Validate for ScannerConfig {
     fn validate(&self, v: &mut Violations) {
-        v.one_of("baud", self.baud, &[9600, 19200, 38400, 500_000]);
+        v.one_of("baud", self.baud, &crate::limits::LMS_BAUDS);
         if ![0.25, 0.5, 1.0].contains(&self.resolution_deg) {
             v.push("resolution_deg", format!("{} is not one of 0.25, 0.5, 1.0", self.resolution_deg));
         }

@@ -184,7 +184,7 @@ impl Default for TurntableConfig {
 impl Validate for TurntableConfig {
     fn validate(&self, v: &mut Violations) {
         v.range("state_rate_hz", self.state_rate_hz, 200.0, 2000.0);
-        v.one_of("baud", self.baud, &[9_600, 19_200, 38_400, 57_600, 115_200, 230_400, 460_800, 500_000, 921_600]);
+        v.one_of("baud", self.baud, &crate::limits::STANDARD_BAUDS);
         v.range("ack_timeout_ms", self.ack_timeout_ms as f64, 1.0, 1000.0);
         v.range("lost_after_ms", self.lost_after_ms as f64, self.ack_timeout_ms as f64, 60_000.0);
         v.range("reconnect_ms", self.reconnect_ms as f64, 10.0, 60_000.0);
@@ -196,8 +196,9 @@ impl Validate for TurntableConfig {
             v.range("pitch_max_deg", l.pitch_max_deg, -50.0, 15.0);
             v.range("pan_max_speed_dps", l.pan_max_speed_dps, 0.001, 16.0);
             v.range("pitch_max_speed_dps", l.pitch_max_speed_dps, 0.001, 8.0);
-            v.positive("accel_dps2", l.accel_dps2);
-            v.positive("deg_per_pulse", l.deg_per_pulse);
+            v.range("accel_dps2", l.accel_dps2, 0.01, 10_000.0);
+            // From a geared microstep (1e-5°) to a direct-drive full step (1.8°).
+            v.range("deg_per_pulse", l.deg_per_pulse, 1e-5, 2.0);
             v.range("backlash_deg", l.backlash_deg, 0.0, 1.0);
             if l.pan_min_deg >= l.pan_max_deg {
                 v.push("pan_min_deg", "must be < pan_max_deg");

@@ -99,7 +99,7 @@ pub fn run(plan: &LaunchPlan) -> Result<RunSummary> {
     std::fs::create_dir_all(plan.run_dir.join("logs"))?;
     std::fs::create_dir_all(&plan.robot.ipc.root_path)?;
     let cfg_path = plan.robot_config_path();
-    std::fs::write(&cfg_path, plan.robot.to_toml()).with_context(|| format!("writing {}", cfg_path.display()))?;
+    tilt3d_files::write_atomic(&cfg_path, plan.robot.to_toml().as_bytes())?;
 
     let ipc = Ipc::new("launcher", &plan.robot.ipc)?;
     let mut status = GroupStatus::new(&ipc)?;
@@ -281,7 +281,7 @@ pub fn run(plan: &LaunchPlan) -> Result<RunSummary> {
     if plan.robot.ipc.root_path.starts_with(std::env::temp_dir()) {
         let _ = std::fs::remove_dir_all(&plan.robot.ipc.root_path);
     }
-    std::fs::write(&summary_path, serde_json::to_string_pretty(&summary)?)?;
+    tilt3d_files::write_atomic(&summary_path, serde_json::to_string_pretty(&summary)?.as_bytes())?;
     Ok(summary)
 }
 

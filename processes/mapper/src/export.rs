@@ -95,18 +95,39 @@ pub fn write_map_export(
     Ok(())
 }
 
-/// Reads a map export directory back, checking the arrays agree.
+/// The most cells an export read back may have (a 16 384² grid): a larger
+/// shape is a damaged or forged file, refused before anything is drawn.
+pub const MAX_EXPORT_CELLS: usize = 1 << 28;
+
+/// Reads a map export directory back, checking the arrays agree and the
+/// metadata is physical (cell size and height step as the mapper accepts
+/// them, the robot within the world).
 pub fn read_map_export(dir: &Path) -> Result<MapExport, MapperError> {
     let p = dir.join("meta.json");
     let text = std::fs::read_to_string(&p).map_err(io(&p))?;
     let meta: MapMeta =
         serde_json::from_str(&text).map_err(|e| MapperError::Json { path: p.clone(), message: e.to_string() })?;
+    let bad = |e: tilt3d_config::limits::OutOfRange| MapperError::Export { path: p.clone(), message: e.to_string() };
+    use tilt3d_config::limits::{CELL_M, HEIGHT_STEP_M, WORLD_LIMIT_M, check_in, check_world_xy};
+    check_in("cell_m", meta.cell_m, CELL_M.0, CELL_M.1).map_err(bad)?;
+    check_in("height_step_m", meta.height_step_m, HEIGHT_STEP_M.0, HEIGHT_STEP_M.1).map_err(bad)?;
+    check_world_xy("robot", meta.robot[0], meta.robot[1]).map_err(bad)?;
+    check_in("robot heading_deg", meta.robot[2], -1e6, 1e6).map_err(bad)?;
+    let origin_limit = WORLD_LIMIT_M / CELL_M.0;
+    check_in("m0", meta.m0 as f64, -origin_limit, origin_limit).map_err(bad)?;
+    check_in("n0", meta.n0 as f64, -origin_limit, origin_limit).map_err(bad)?;
     let e = npy::read::<f32>(&dir.join("elevation.npy"))?;
     let o = npy::read::<i8>(&dir.join("obstacle.npy"))?;
     if e.shape.len() != 2 || e.shape != o.shape {
         return Err(MapperError::Export {
             path: dir.to_path_buf(),
             message: format!("elevation shape {:?} vs obstacle shape {:?}", e.shape, o.shape),
+        });
+    }
+    if e.data.len() > MAX_EXPORT_CELLS {
+        return Err(MapperError::Export {
+            path: dir.to_path_buf(),
+            message: format!("shape {:?} has more than {MAX_EXPORT_CELLS} cells", e.shape),
         });
     }
     Ok(MapExport { meta, rows: e.shape[0], cols: e.shape[1], elevation_m: e.data, obstacle: o.data })

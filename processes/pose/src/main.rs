@@ -33,12 +33,12 @@ struct Args {
     /// Serial device of the robot base (overrides `pose.device`).
     #[arg(long)]
     device: Option<PathBuf>,
-    /// Baud rate of the base link.
-    #[arg(long, default_value_t = DEFAULT_BAUD)]
+    /// Baud rate of the base link (a standard rate: 9600 … 921600).
+    #[arg(long, default_value_t = DEFAULT_BAUD, value_parser = parse_baud)]
     baud: u32,
     /// World pose at the first sample: x_m,y_m,heading_deg. Ignored when
     /// resuming from the state file (`pose.state_path`).
-    #[arg(long, value_name = "X,Y,HEADING", default_value = "0,0,0", value_parser = parse_start)]
+    #[arg(long, value_name = "X,Y,HEADING", default_value = "0,0,0", value_parser = parse_start, allow_hyphen_values = true)]
     start: StartPose,
     /// Start over from --start, ignoring (and then replacing) the state file
     /// a previous run left.
@@ -47,12 +47,23 @@ struct Args {
 }
 
 fn parse_start(s: &str) -> Result<StartPose, String> {
+    use tilt3d_config::limits::{ANGLE_DEG, check_in, check_world_xy};
     let v: Vec<f64> =
         s.split(',').map(|p| p.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|e| e.to_string())?;
     match v[..] {
-        [x, y, h] if v.iter().all(|a| a.is_finite()) => Ok(StartPose { x_m: x, y_m: y, z_m: 0.0, heading_deg: h }),
-        _ => Err(format!("{s:?}: expected three finite numbers x_m,y_m,heading_deg")),
+        [x, y, h] => {
+            check_world_xy("start", x, y).map_err(|e| e.to_string())?;
+            check_in("start heading_deg", h, ANGLE_DEG.0, ANGLE_DEG.1).map_err(|e| e.to_string())?;
+            Ok(StartPose { x_m: x, y_m: y, z_m: 0.0, heading_deg: h })
+        }
+        _ => Err(format!("{s:?}: expected three numbers x_m,y_m,heading_deg")),
     }
+}
+
+fn parse_baud(s: &str) -> Result<u32, String> {
+    use tilt3d_config::limits::STANDARD_BAUDS;
+    let b: u32 = s.parse().map_err(|_| format!("{s:?} is not a number"))?;
+    if STANDARD_BAUDS.contains(&b) { Ok(b) } else { Err(format!("{b} is not a standard rate ({STANDARD_BAUDS:?})")) }
 }
 
 fn main() -> std::process::ExitCode {

@@ -85,8 +85,8 @@ pub enum StateProblem {
 pub enum StateFileError {
     #[error("cannot read pose state {path}: {source}")]
     Read { path: PathBuf, source: io::Error },
-    #[error("cannot write pose state {path}: {source}")]
-    Write { path: PathBuf, source: io::Error },
+    #[error("pose state: {0}")]
+    Write(#[from] tilt3d_files::FileError),
     #[error("pose state {path} is unusable: {problem}")]
     Invalid { path: PathBuf, problem: StateProblem },
 }
@@ -256,32 +256,28 @@ pub fn load(path: &Path) -> Result<Option<ReckonerSnapshot>, StateFileError> {
     decode(&bytes).map(Some).map_err(|problem| StateFileError::Invalid { path: path.to_path_buf(), problem })
 }
 
-/// Rewrites the state file atomically; keeps its buffers between writes.
+/// Rewrites the state file atomically (tilt3d-files: temp, fsync, rename,
+/// directory fsync, so a power cut leaves the previous state); keeps its
+/// buffers between writes.
 #[derive(Debug)]
 pub struct StateWriter {
-    path: PathBuf,
-    tmp: PathBuf,
+    file: tilt3d_files::AtomicFile,
     text: String,
 }
 
 impl StateWriter {
     pub fn new(path: &Path) -> Self {
-        let mut tmp = path.as_os_str().to_owned();
-        tmp.push(".tmp");
-        Self { path: path.to_path_buf(), tmp: PathBuf::from(tmp), text: String::with_capacity(1024) }
+        Self { file: tilt3d_files::AtomicFile::new(path), text: String::with_capacity(1024) }
     }
 
     pub fn path(&self) -> &Path {
-        &self.path
+        self.file.path()
     }
 
     /// Writes `snap` to `<path>.tmp` and renames it over `path`.
     pub fn save(&mut self, snap: &ReckonerSnapshot) -> Result<(), StateFileError> {
         encode_into(snap, &mut self.text);
-        std::fs::write(&self.tmp, self.text.as_bytes())
-            .map_err(|source| StateFileError::Write { path: self.tmp.clone(), source })?;
-        std::fs::rename(&self.tmp, &self.path)
-            .map_err(|source| StateFileError::Write { path: self.path.clone(), source })
+        Ok(self.file.write(self.text.as_bytes())?)
     }
 }
 

@@ -88,7 +88,16 @@ pub fn load_export(dir: &Path) -> Result<(MapLayers, Overlay), RenderError> {
         if a.shape.len() != 2 || a.shape[1] < 2 {
             return Err(RenderError::Format { path: p, message: format!("shape {:?} is not (K, 3)", a.shape) });
         }
-        Ok(a.data.chunks(a.shape[1]).map(|r| [f64::from(r[0]), f64::from(r[1])]).collect())
+        a.data
+            .chunks(a.shape[1])
+            .enumerate()
+            .map(|(i, r)| {
+                let (x, y) = (f64::from(r[0]), f64::from(r[1]));
+                tilt3d_config::limits::check_world_xy(&format!("row {i}"), x, y)
+                    .map(|()| [x, y])
+                    .map_err(|e| RenderError::Format { path: p.clone(), message: e.to_string() })
+            })
+            .collect()
     };
     let mut overlay = Overlay {
         title: dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
@@ -166,9 +175,14 @@ impl Image {
         }
     }
 
+    /// Fills the part of the rectangle that lies in the image (whatever
+    /// its size: the loop runs over the image, never over the rectangle).
     fn fill_rect(&mut self, x: i64, y: i64, w: i64, h: i64, c: [u8; 3]) {
-        for yy in y..y + h {
-            for xx in x..x + w {
+        let (x0, y0) = (x.max(0), y.max(0));
+        let x1 = x.saturating_add(w).min(self.width as i64);
+        let y1 = y.saturating_add(h).min(self.height as i64);
+        for yy in y0..y1 {
+            for xx in x0..x1 {
                 self.put(xx, yy, c);
             }
         }
@@ -178,8 +192,12 @@ impl Image {
         font::for_each_pixel(s, x, y, scale, |px, py| self.put(px, py, c));
     }
 
-    /// A line `thick` pixels wide (square brush).
+    /// A line `thick` pixels wide (square brush), clipped to the image
+    /// first, so its cost is bounded by the image whatever its ends.
     fn line(&mut self, a: (f64, f64), b: (f64, f64), thick: i64, c: [u8; 3]) {
+        let margin = thick as f64;
+        let bounds = (-margin, -margin, self.width as f64 + margin, self.height as f64 + margin);
+        let Some((a, b)) = clip_segment(a, b, bounds) else { return };
         let steps = (b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil().max(1.0) as usize;
         for k in 0..=steps {
             let f = k as f64 / steps as f64;
@@ -206,7 +224,7 @@ impl Image {
     pub fn write_png(&self, path: &Path) -> Result<(), RenderError> {
         let err = |e: String| RenderError::Write { path: path.to_path_buf(), message: e };
         let bytes = self.encode_png().map_err(|e| err(e.to_string()))?;
-        std::fs::write(path, bytes).map_err(|e| err(e.to_string()))
+        tilt3d_files::write_atomic(path, &bytes).map_err(|e| err(e.to_string()))
     }
 }
 
@@ -447,6 +465,38 @@ pub fn render(map: &MapLayers, overlay: &Overlay) -> (Image, Layout) {
     (img, layout)
 }
 
+/// The part of segment a–b inside the box (x0, y0, x1, y1) (Liang–Barsky);
+/// `None` when none is, or an end is not finite.
+fn clip_segment(
+    a: (f64, f64),
+    b: (f64, f64),
+    (x0, y0, x1, y1): (f64, f64, f64, f64),
+) -> Option<((f64, f64), (f64, f64))> {
+    if ![a.0, a.1, b.0, b.1].iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    for (p, q) in [(-dx, a.0 - x0), (dx, x1 - a.0), (-dy, a.1 - y0), (dy, y1 - a.1)] {
+        if p == 0.0 {
+            if q < 0.0 {
+                return None;
+            }
+        } else {
+            let t = q / p;
+            if p < 0.0 {
+                t0 = t0.max(t);
+            } else {
+                t1 = t1.min(t);
+            }
+            if t0 > t1 {
+                return None;
+            }
+        }
+    }
+    Some(((a.0 + t0 * dx, a.1 + t0 * dy), (a.0 + t1 * dx, a.1 + t1 * dy)))
+}
+
 /// A filled triangle 0.4 m long pointing along the heading.
 fn draw_robot(img: &mut Image, layout: &Layout, x: f64, y: f64, heading_deg: f64) {
     let (s, c) = heading_deg.to_radians().sin_cos();
@@ -465,8 +515,14 @@ fn draw_robot(img: &mut Image, layout: &Layout, x: f64, y: f64, heading_deg: f64
         pts.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max),
     );
     let edge = |a: (f64, f64), b: (f64, f64), p: (f64, f64)| (b.0 - a.0) * (p.1 - a.1) - (b.1 - a.1) * (p.0 - a.0);
-    for py in y0.floor() as i64..=y1.ceil() as i64 {
-        for px in x0.floor() as i64..=x1.ceil() as i64 {
+    if ![x0, x1, y0, y1].iter().all(|v| v.is_finite()) {
+        return;
+    }
+    // Only the pixels of the image are visited, however large the triangle.
+    let (x0, x1) = (x0.floor().max(0.0) as i64, x1.ceil().min(img.width as f64) as i64);
+    let (y0, y1) = (y0.floor().max(0.0) as i64, y1.ceil().min(img.height as f64) as i64);
+    for py in y0..=y1 {
+        for px in x0..=x1 {
             let p = (px as f64 + 0.5, py as f64 + 0.5);
             let (e0, e1, e2) = (edge(tip, left, p), edge(left, right, p), edge(right, tip, p));
             if (e0 >= 0.0 && e1 >= 0.0 && e2 >= 0.0) || (e0 <= 0.0 && e1 <= 0.0 && e2 <= 0.0) {
@@ -547,6 +603,56 @@ mod tests {
         let (img, l) = render(&map, &overlay);
         let (x, y) = l.world_to_pixel(0.0, 0.5);
         assert_eq!(img.pixel(x as usize + 2, y as usize), Some(ROBOT_RGB));
+    }
+
+    #[test]
+    fn lines_and_shapes_with_extreme_ends_cost_no_more_than_the_image() {
+        // Each of these looped for hours (or forever) before: the work is
+        // now bounded by the image's pixels.
+        let mut img = Image::new(64, 48, [0, 0, 0]);
+        let t = std::time::Instant::now();
+        img.line((10.0, 10.0), (f64::INFINITY, 5.0), 2, [255, 0, 0]);
+        img.line((10.0, 10.0), (1e30, -1e30), 2, [255, 0, 0]);
+        img.line((f64::NAN, 0.0), (3.0, 3.0), 2, [255, 0, 0]);
+        img.fill_rect(0, 0, i64::MAX, i64::MAX, [0, 255, 0]);
+        img.fill_rect(i64::MAX - 1, 5, i64::MAX, 2, [0, 255, 0]);
+        let layout = render(&small_map(), &Overlay::default()).1;
+        draw_robot(&mut img, &layout, 1e30, -1e30, 0.0);
+        let huge = MapLayers { cell_m: 1e-12, ..small_map() };
+        let (big, _) = render(&huge, &Overlay { robot: Some([0.0, 0.0, 0.0]), ..Overlay::default() });
+        assert!(big.width > 0);
+        assert!(t.elapsed() < std::time::Duration::from_secs(5), "bounded work: {:?}", t.elapsed());
+        // A segment crossing the image is still drawn where it lies inside.
+        let mut img = Image::new(64, 48, [0, 0, 0]);
+        img.line((-1e9, 20.0), (1e9, 20.0), 1, [9, 9, 9]);
+        assert_eq!(img.pixel(32, 20), Some([9, 9, 9]));
+    }
+
+    #[test]
+    fn an_export_with_unphysical_metadata_or_path_is_refused_naming_it() {
+        let d = tempfile::tempdir().unwrap();
+        let write = |cell_m: f64, path: &[f32]| {
+            let meta = serde_json::json!({
+                "m0": 0, "n0": 0, "cell_m": cell_m, "height_step_m": 0.02, "frame": "world",
+                "stamp_ns": 0, "robot": [0.0, 0.0, 0.0]
+            });
+            std::fs::write(d.path().join("meta.json"), meta.to_string()).unwrap();
+            tilt3d_mapper::npy::write(&d.path().join("elevation.npy"), &[2, 2], &[0.0f32; 4]).unwrap();
+            tilt3d_mapper::npy::write(&d.path().join("obstacle.npy"), &[2, 2], &[0i8; 4]).unwrap();
+            tilt3d_mapper::npy::write(&d.path().join("robot_path.npy"), &[path.len() / 3, 3], path).unwrap();
+        };
+        write(0.03, &[0.0, 0.0, 0.0, 1.0, 1.0, 0.0]);
+        assert!(load_export(d.path()).is_ok(), "the well-formed export reads");
+        for cell_m in [0.0, 1e-12, -0.03] {
+            write(cell_m, &[0.0, 0.0, 0.0]);
+            let e = load_export(d.path()).unwrap_err().to_string();
+            assert!(e.contains("cell_m"), "{cell_m}: {e}");
+        }
+        for bad in [f32::INFINITY, 1e30] {
+            write(0.03, &[0.0, 0.0, 0.0, bad, 0.0, 0.0]);
+            let e = load_export(d.path()).unwrap_err().to_string();
+            assert!(e.contains("robot_path.npy") && e.contains("row 1"), "{bad}: {e}");
+        }
     }
 
     #[test]

@@ -126,12 +126,25 @@ pub fn parse(mut reader: impl BufRead, origin: &str) -> Result<CarmenLog, Datase
                 "{n} beams is no LMS layout (181/361 for 180°, 101/201/401 for 100°, or one fewer)"
             )));
         }
+        // After the ranges: x y theta odom_x odom_y odom_theta, then
+        // optionally ipc_timestamp hostname logger_timestamp. Any other count
+        // means a value too many or too few, which would shift the pose
+        // fields silently: refused.
         let needed = 1 + n + 6;
-        if tokens.len() < needed {
+        let stamped = needed + 3;
+        if tokens.len() != needed && tokens.len() != stamped {
             return Err(err(format!(
-                "FLASER with {n} beams needs {needed} values after the tag (ranges, pose, odometry), found {} (truncated line?)",
+                "FLASER with {n} beams has {needed} values after the tag (count, ranges, pose, odometry), \
+                 or {stamped} with its timestamps and host; found {} (a value too many or missing?)",
                 tokens.len()
             )));
+        }
+        if tokens.len() == stamped {
+            for (k, what) in [(needed, "ipc timestamp"), (needed + 2, "logger timestamp")] {
+                if tokens[k].parse::<f64>().is_err() {
+                    return Err(err(format!("{what} {:?} is not a number (values shifted?)", tokens[k])));
+                }
+            }
         }
         let num = |k: usize, what: &str| -> Result<f64, DatasetError> {
             let t = tokens[k];
@@ -157,13 +170,12 @@ pub fn parse(mut reader: impl BufRead, origin: &str) -> Result<CarmenLog, Datase
                 first.ranges_m.len()
             )));
         }
-        log.scans.push(CarmenScan {
-            line: line_no,
-            x_m: num(1 + n, "x")?,
-            y_m: num(2 + n, "y")?,
-            theta_rad: num(3 + n, "theta")?,
-            ranges_m,
-        });
+        let (x_m, y_m) = (num(1 + n, "x")?, num(2 + n, "y")?);
+        tilt3d_config::limits::check_world_xy("pose", x_m, y_m).map_err(|e| err(e.to_string()))?;
+        let theta_rad = num(3 + n, "theta")?;
+        tilt3d_config::limits::check_in("pose theta (rad)", theta_rad, -100.0, 100.0)
+            .map_err(|e| err(e.to_string()))?;
+        log.scans.push(CarmenScan { line: line_no, x_m, y_m, theta_rad, ranges_m });
     }
     if log.scans.is_empty() {
         return Err(DatasetError::Parse {
@@ -439,7 +451,10 @@ mod tests {
     fn bad_lines_are_errors_naming_the_line() {
         let full = flaser(361, 2.5);
         let cases = [
-            (format!("PARAM x\n{}", &full[..full.len() / 2]), "line 2", "truncated line"),
+            (format!("PARAM x\n{}", &full[..full.len() / 2]), "line 2", "a value too many or missing"),
+            // One extra value would shift x, y, theta: refused, not misread.
+            (full.replacen(" 2.5", " 2.5 2.5", 1), "line 1", "a value too many or missing"),
+            (full.replacen(" 1.0 2.0 0.5", " 1e300 2.0 0.5", 1), "line 1", "pose x = 1e300"),
             ("FLASER 7 1 2 3 4 5 6 7 0 0 0 0 0 0\n".to_string(), "line 1", "no LMS layout"),
             (full.replacen(" 2.5", " 2,5", 1), "line 1", "range 0 \"2,5\""),
             (full.replacen(" 2.5", " -1", 3), "line 1", "negative"),

@@ -53,6 +53,8 @@ pub enum ReplayError {
     Viz(#[from] tilt3d_viz::VizError),
     #[error("{path}: {source}")]
     Io { path: PathBuf, source: std::io::Error },
+    #[error(transparent)]
+    File(#[from] tilt3d_files::FileError),
     #[error("{origin}: {message}")]
     Input { origin: String, message: String },
 }
@@ -212,7 +214,11 @@ impl Recorder {
         stamp_ns: u64,
         mut info: serde_json::Value,
     ) -> Result<ReplaySummary, ReplayError> {
-        std::fs::create_dir_all(out).map_err(|e| ReplayError::Io { path: out.to_path_buf(), source: e })?;
+        // The whole set is replaced at once: a replay that fails half-way
+        // leaves the previous outputs as they were.
+        let staged = tilt3d_files::StagedDir::begin(out)?;
+        let final_dir = out;
+        let out = staged.path();
         mapper.export_map(out, stamp_ns)?;
         self.beams.write(out)?;
         let rows = self.path.len() / 3;
@@ -226,7 +232,7 @@ impl Recorder {
         let c = *mapper.counters();
         let summary = ReplaySummary {
             source: source.to_path_buf(),
-            out_dir: out.to_path_buf(),
+            out_dir: final_dir.to_path_buf(),
             scans: self.beams.rows(),
             counters: c,
             ply_accepted: self.accepted,
@@ -251,9 +257,10 @@ impl Recorder {
         });
         let p = out.join(SUMMARY_FILE);
         let text = serde_json::to_string_pretty(&info).expect("a JSON value serialises");
-        std::fs::write(&p, text).map_err(|e| ReplayError::Io { path: p, source: e })?;
+        tilt3d_files::write_atomic(&p, text.as_bytes())?;
+        staged.commit()?;
         tracing::info!(
-            out = %out.display(),
+            out = %final_dir.display(),
             scans = summary.scans,
             accepted = self.accepted,
             rejected = self.rejected,

@@ -66,16 +66,18 @@ struct Args {
     /// 3DTK: top of the map's height band, metres of world z (z = 0 is the
     /// tilt axis of the scan the poses are relative to); the sweep sees the
     /// ceiling ~1.8-2.1 m up, which must not become the map.
-    #[arg(long, value_name = "M", default_value_t = TdtkOptions::default().max_height_m)]
+    #[arg(long, value_name = "M", default_value_t = TdtkOptions::default().max_height_m,
+          value_parser = |s: &str| tilt3d_config::limits::parse_in(s, 0.0, 100.0))]
     max_height_m: f64,
     /// CARMEN: height of the scan plane, metres (default: the config's
     /// mount.d0_m + mount.d1_m).
-    #[arg(long, value_name = "M")]
+    #[arg(long, value_name = "M", value_parser = |s: &str| tilt3d_config::limits::parse_in(s, 0.0, 5.0))]
     scanner_height_m: Option<f64>,
     /// CARMEN: nominal time between logged scans, seconds (the logs'
     /// timestamps are unusable); sets the DAF's robot speed and the
     /// forgetting clock.
-    #[arg(long, value_name = "S", default_value_t = CarmenOptions::default().scan_period_s)]
+    #[arg(long, value_name = "S", default_value_t = CarmenOptions::default().scan_period_s,
+          value_parser = |s: &str| tilt3d_config::limits::parse_in(s, 0.05, 3600.0))]
     scan_period_s: f64,
     /// CARMEN: replay only the first N scans.
     #[arg(long, value_name = "N")]

@@ -115,6 +115,9 @@ pub struct Recording {
     pub other_messages: u64,
     /// The recorder's monotonic → unix offset of the log times, if recorded.
     pub clock: Option<StampClock>,
+    /// The file ended inside a record (a recording cut off by a power cut):
+    /// the bytes read up to the last complete chunk, which is what was used.
+    pub truncated_at: Option<usize>,
 }
 
 impl Recording {
@@ -135,16 +138,93 @@ pub fn read_recording(path: &Path) -> Result<Recording, ReplayError> {
     parse_recording(&bytes, &path.display().to_string())
 }
 
+/// The largest record (or decompressed chunk) a recording may hold; the
+/// recorder's chunks are 4 MiB. A size read from a damaged file beyond it is
+/// refused before anything is allocated.
+pub const MAX_RECORD_BYTES: usize = 256 << 20;
+
+/// The records of an MCAP image, read strictly: every chunk's CRC is checked
+/// before any of its records is used, the data and summary section CRCs are
+/// checked, and no size read from the file is allocated beyond
+/// [`MAX_RECORD_BYTES`]. A file that ends inside a record (cut off) yields
+/// the records of its complete chunks and then `Truncated(at)`.
+struct StrictRecords<'a> {
+    rest: &'a [u8],
+    consumed: usize,
+    reader: ::mcap::sans_io::LinearReader,
+}
+
+enum Next<'a> {
+    Record(::mcap::records::Record<'a>),
+    Truncated(usize),
+    End,
+}
+
+impl<'a> StrictRecords<'a> {
+    fn new(bytes: &'a [u8]) -> Self {
+        let options = ::mcap::sans_io::LinearReaderOptions::default()
+            .with_record_length_limit(MAX_RECORD_BYTES)
+            .with_prevalidate_chunk_crcs(true)
+            .with_validate_chunk_crcs(true)
+            .with_validate_data_section_crc(true)
+            .with_validate_summary_section_crc(true);
+        Self { rest: bytes, consumed: 0, reader: ::mcap::sans_io::LinearReader::new_with_options(options) }
+    }
+
+    fn next(&mut self) -> Result<Next<'static>, ::mcap::McapError> {
+        use ::mcap::sans_io::LinearReadEvent;
+        while let Some(event) = self.reader.next_event() {
+            match event {
+                Ok(LinearReadEvent::ReadRequest(need)) => {
+                    let n = need.min(self.rest.len());
+                    self.reader.insert(n).copy_from_slice(&self.rest[..n]);
+                    self.reader.notify_read(n);
+                    self.rest = &self.rest[n..];
+                    self.consumed += n;
+                }
+                Ok(LinearReadEvent::Record { data, opcode }) => {
+                    return ::mcap::read::parse_record(opcode, data).map(|r| Next::Record(r.into_owned()));
+                }
+                Err(::mcap::McapError::UnexpectedEof) => return Ok(Next::Truncated(self.consumed)),
+                Err(e) => return Err(e),
+            }
+        }
+        Ok(Next::End)
+    }
+}
+
 /// [`read_recording`] of bytes in memory; `origin` names them in errors.
 pub fn parse_recording(bytes: &[u8], origin: &str) -> Result<Recording, ReplayError> {
     let corrupt =
         |e: ::mcap::McapError| input_error(origin, format!("not a readable MCAP file (truncated or corrupt): {e}"));
-    let reader = ::mcap::read::ChunkFlattener::new(bytes).map_err(corrupt)?;
+    let mut reader = StrictRecords::new(bytes);
     let mut schemas: HashMap<u16, (String, String)> = HashMap::new();
     let mut channels: HashMap<u16, Option<Raw>> = HashMap::new();
     let mut rec = Recording::default();
-    for record in reader {
-        match record.map_err(corrupt)? {
+    loop {
+        let record = match reader.next().map_err(corrupt)? {
+            Next::Record(r) => r,
+            Next::End => break,
+            Next::Truncated(at) => {
+                if rec.config_toml.is_none() && rec.scans.is_empty() {
+                    return Err(input_error(
+                        origin,
+                        format!(
+                            "not a readable MCAP file (truncated or corrupt): it ends at byte {at} before any complete chunk"
+                        ),
+                    ));
+                }
+                tracing::warn!(
+                    origin,
+                    bytes = bytes.len(),
+                    scans = rec.scans.len(),
+                    "recording is cut off (ends inside a record): replaying up to its last complete chunk"
+                );
+                rec.truncated_at = Some(at);
+                break;
+            }
+        };
+        match record {
             Record::Schema { header, .. } => {
                 schemas.insert(header.id, (header.name, header.encoding));
             }
@@ -388,6 +468,11 @@ pub fn replay_mcap(
         wrong_size_messages: rec.wrong_size_total(),
         ..McapReplayReport::default()
     };
+    if let Some(at) = rec.truncated_at {
+        report.not_exact_because.push(format!(
+            "the recording {origin} is cut off (a complete chunk ends at byte {at}): replayed up to its last complete chunk"
+        ));
+    }
     if !recorded_parameters {
         report.not_exact_because.push("replayed with other parameters (--config)".to_string());
     }

@@ -7,7 +7,6 @@
 //! `float x, y, z` (world frame, metres), `uchar red, green, blue`, and
 //! `uchar decision` (the `beams_decision.npy` code) for tools that filter.
 
-use std::io::Write;
 use std::path::Path;
 
 use crate::ReplayError;
@@ -70,10 +69,7 @@ pub fn to_bytes(points: &[PlyPoint]) -> Vec<u8> {
 
 /// Writes the PLY file.
 pub fn write(path: &Path, points: &[PlyPoint]) -> Result<(), ReplayError> {
-    let io = |e| ReplayError::Io { path: path.to_path_buf(), source: e };
-    let mut f = std::io::BufWriter::new(std::fs::File::create(path).map_err(io)?);
-    f.write_all(&to_bytes(points)).map_err(io)?;
-    f.flush().map_err(io)
+    Ok(tilt3d_files::write_atomic(path, &to_bytes(points))?)
 }
 
 /// A parsed PLY header.

@@ -458,17 +458,81 @@ fn a_truncated_or_corrupt_file_is_an_error_naming_it() {
     let dir = tempfile::tempdir().unwrap();
     let good = std::fs::read(emulate(&dir.path().join("good.mcap"), 20, Live::default(), &RobotConfig::default()).path)
         .unwrap();
-    let half = write(dir.path(), "half.mcap", &good[..good.len() / 2]);
-    let e = replay_mcap(&half, &dir.path().join("o1"), &McapOptions::default(), &mut |_| {}).unwrap_err().to_string();
-    assert!(e.contains("half.mcap") && e.contains("truncated or corrupt"), "{e}");
     let mut bad = good.clone();
     bad[0] ^= 0xff;
     let e = parse_recording(&bad, "bad.mcap").unwrap_err().to_string();
     assert!(e.contains("bad.mcap") && e.contains("truncated or corrupt"), "{e}");
+    let e = parse_recording(&good[..40], "stub.mcap").unwrap_err().to_string();
+    assert!(e.contains("stub.mcap") && e.contains("truncated or corrupt"), "{e}");
     let missing = dir.path().join("missing.mcap");
     let e =
         replay_mcap(&missing, &dir.path().join("o2"), &McapOptions::default(), &mut |_| {}).unwrap_err().to_string();
     assert!(e.contains("missing.mcap"), "{e}");
+}
+
+#[test]
+fn a_recording_cut_off_by_a_power_cut_replays_up_to_its_last_complete_chunk() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = std::fs::read(emulate(&dir.path().join("good.mcap"), 20, Live::default(), &RobotConfig::default()).path)
+        .unwrap();
+    let whole = parse_recording(&good, "good.mcap").unwrap();
+    assert_eq!(whole.truncated_at, None);
+    for cut in [good.len() - 1, good.len() * 3 / 4, good.len() / 2] {
+        let short = write(dir.path(), "short.mcap", &good[..cut]);
+        match replay_mcap(&short, &dir.path().join(format!("o{cut}")), &McapOptions::default(), &mut |_| {}) {
+            Ok((summary, report)) => {
+                assert!(summary.scans > 0 && summary.scans <= whole.scans.len(), "cut at {cut}");
+                assert!(
+                    report.not_exact_because.iter().any(|w| w.contains("cut off")),
+                    "cut at {cut}: the replay says the recording is cut off: {:?}",
+                    report.not_exact_because
+                );
+            }
+            // Cut before the chunk with the scans ended: nothing to replay, said clearly.
+            Err(e) if cut != good.len() - 1 => assert!(e.to_string().contains("short.mcap"), "{e}"),
+            Err(e) => panic!("one byte short must still replay: {e}"),
+        }
+    }
+}
+
+#[test]
+fn flipped_bytes_are_refused_or_read_never_abort_and_never_pass_a_bad_chunk() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = std::fs::read(emulate(&dir.path().join("good.mcap"), 20, Live::default(), &RobotConfig::default()).path)
+        .unwrap();
+    let whole = parse_recording(&good, "good.mcap").unwrap();
+    // A deterministic spread of damage: 16 bytes mid-file, and 8 random bytes
+    // in 40 files (the aborts came from sizes read out of such bytes).
+    let mut state = 0x9E37_79B9_7F4A_7C15u64;
+    let mut next = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        state
+    };
+    let mut cases: Vec<Vec<u8>> = Vec::new();
+    let mut mid = good.clone();
+    for b in &mut mid[good.len() / 2..good.len() / 2 + 16] {
+        *b ^= 0xA5;
+    }
+    cases.push(mid);
+    for _ in 0..40 {
+        let mut c = good.clone();
+        for _ in 0..8 {
+            let i = (next() % c.len() as u64) as usize;
+            c[i] ^= 1 << (next() % 8);
+        }
+        cases.push(c);
+    }
+    for (k, c) in cases.iter().enumerate() {
+        // Either a clear refusal or a recording whose every scan is one the
+        // good file holds: damaged chunks fail their CRC before use.
+        if let Ok(r) = parse_recording(c, "flipped.mcap") {
+            for s in &r.scans {
+                assert!(whole.scans.contains(s), "case {k}: a scan the recording never held was read");
+            }
+        }
+    }
 }
 
 #[test]

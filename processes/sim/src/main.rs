@@ -57,7 +57,7 @@ enum Command {
         base_link: PathBuf,
         /// Seconds between the devices coming up and scenario time 0 (the
         /// robot waits at its start pose for the group to attach).
-        #[arg(long, default_value_t = 2.0)]
+        #[arg(long, default_value_t = 2.0, value_parser = |s: &str| tilt3d_config::limits::parse_in(s, 0.0, 600.0))]
         start_delay_s: f64,
         /// Keep running after the scenario's duration (until Ctrl-C).
         #[arg(long)]

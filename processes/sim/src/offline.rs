@@ -17,7 +17,7 @@
 //! point (a MoveTo at full speed: the pre-roll), then the program starts at
 //! t = 0 together with the robot's motion and the scans.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 
 use rand::Rng;
@@ -59,8 +59,8 @@ pub enum OfflineError {
     Mapper(#[from] tilt3d_mapper::MapperError),
     #[error(transparent)]
     Npy(#[from] tilt3d_mapper::npy::NpyError),
-    #[error("cannot write {path}: {message}")]
-    Write { path: PathBuf, message: String },
+    #[error(transparent)]
+    File(#[from] tilt3d_files::FileError),
     #[error(transparent)]
     Render(#[from] tilt3d_render::RenderError),
 }
@@ -131,12 +131,12 @@ struct PendingTruth {
     label: Vec<u8>,
 }
 
-fn write_err(path: &Path) -> impl FnOnce(std::io::Error) -> OfflineError + '_ {
-    move |e| OfflineError::Write { path: path.to_path_buf(), message: e.to_string() }
-}
-
-/// Runs `scenario` offline and writes every output into `opts.out_dir`.
+/// Runs `scenario` offline and writes every output into `opts.out_dir`,
+/// replaced whole when the run is complete (a failed or killed run leaves the
+/// previous outputs as they were). Where the outputs go is checked before
+/// anything is simulated.
 pub fn run_offline(scenario: &Scenario, opts: &OfflineOptions) -> Result<OfflineRun, OfflineError> {
+    let staged = tilt3d_files::StagedDir::begin(&opts.out_dir)?;
     let mut cfg = opts.robot.clone();
     cfg.mount = scenario.mount;
     let program = scenario.program();
@@ -324,8 +324,7 @@ pub fn run_offline(scenario: &Scenario, opts: &OfflineOptions) -> Result<Offline
     }
 
     // Outputs.
-    let dir = &opts.out_dir;
-    std::fs::create_dir_all(dir).map_err(write_err(dir))?;
+    let dir = &staged.path().to_path_buf();
     let stamp = end;
     mapper.export_map(dir, stamp)?;
     beam_log.write(dir)?;
@@ -346,7 +345,7 @@ pub fn run_offline(scenario: &Scenario, opts: &OfflineOptions) -> Result<Offline
     }
     let json = serde_json::to_string_pretty(&metrics).unwrap_or_default();
     let mpath = dir.join("metrics.json");
-    std::fs::write(&mpath, json + "\n").map_err(write_err(&mpath))?;
+    tilt3d_files::write_atomic(&mpath, (json + "\n").as_bytes())?;
     if opts.write_png {
         let path: Vec<[f64; 2]> = path_est.iter().map(|p| [f64::from(p[0]), f64::from(p[1])]).collect();
         let true_path: Vec<[f64; 2]> = path_true.iter().map(|p| [f64::from(p[0]), f64::from(p[1])]).collect();
@@ -360,5 +359,6 @@ pub fn run_offline(scenario: &Scenario, opts: &OfflineOptions) -> Result<Offline
         let (img, _) = tilt3d_render::render(&tilt3d_render::MapLayers::from(&export), &overlay);
         img.write_png(&dir.join("map.png"))?;
     }
-    Ok(OfflineRun { metrics, out_dir: dir.clone() })
+    staged.commit()?;
+    Ok(OfflineRun { metrics, out_dir: opts.out_dir.clone() })
 }

@@ -395,7 +395,7 @@ impl Validate for Scenario {
                         v.push("size", format!("size[{k}] = {x} must be a finite length > 0"));
                     }
                 }
-                finite_all(v, "yaw_deg", &[b.yaw_deg]);
+                v.range("yaw_deg", b.yaw_deg, -360.0, 360.0);
                 v.range("reflectivity", b.reflectivity, 0.0, 1.0);
             });
         }
@@ -435,14 +435,19 @@ impl Validate for Scenario {
         }
         v.section("ground", |v| {
             v.range("slope_deg", self.ground.slope_deg, -MAX_SLOPE_DEG, MAX_SLOPE_DEG);
-            finite_all(v, "slope_dir_deg", &[self.ground.slope_dir_deg]);
+            v.range("slope_dir_deg", self.ground.slope_dir_deg, -360.0, 360.0);
         });
     }
 }
 
+/// Positions: finite and within the world the map can hold
+/// (`tilt3d_config::limits::WORLD_LIMIT_M`); a robot that starts 6e7 m
+/// away would map nothing and still exit 0.
 fn finite_all(v: &mut Violations, key: &str, values: &[f64]) {
-    if values.iter().any(|x| !x.is_finite()) {
-        v.push(key, format!("{values:?} must be finite numbers"));
+    use tilt3d_config::limits::WORLD_LIMIT_M;
+    if values.iter().any(|x| !x.is_finite() || x.abs() > WORLD_LIMIT_M) {
+        let shown: Vec<String> = values.iter().map(|&x| tilt3d_config::validate::Num(x).to_string()).collect();
+        v.push(key, format!("[{}] must be finite and within ±{} m", shown.join(", "), WORLD_LIMIT_M));
     }
 }
 

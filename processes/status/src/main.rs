@@ -23,8 +23,8 @@ struct Cli {
     /// With --once: JSON instead of a table.
     #[arg(long)]
     json: bool,
-    /// Refresh period, ms.
-    #[arg(long, default_value_t = 1000)]
+    /// Refresh period, ms (10 … 60 000).
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(10..=60_000))]
     period_ms: u64,
 }
 

@@ -73,14 +73,32 @@ pub fn to_tilt3d_frame(p: [f64; 3]) -> [f64; 3] {
 }
 
 /// Parses the text of a `scanNNN_ranges_cm.txt` file; `origin` names it.
+///
+/// Blank lines between slices are refused (a slice that went missing must
+/// not pass silently); only trailing ones are allowed. Tilts are angles
+/// within ±90°, each step within 0.5–1.5× the mean step.
 pub fn parse(text: &str, origin: &str) -> Result<TdtkScan, DatasetError> {
     let mut slices = Vec::new();
+    let mut lines_of = Vec::new();
+    let mut blank_at: Option<usize> = None;
     for (k, line) in text.lines().enumerate() {
         let line = line.trim();
-        if line.is_empty() || line.starts_with('#') {
+        let err = |message: String| DatasetError::Parse { origin: origin.to_string(), line: k + 1, message };
+        if line.starts_with('#') {
             continue;
         }
-        let err = |message: String| DatasetError::Parse { origin: origin.to_string(), line: k + 1, message };
+        if line.is_empty() {
+            blank_at.get_or_insert(k + 1);
+            continue;
+        }
+        if let Some(b) = blank_at.filter(|_| !slices.is_empty()) {
+            return Err(DatasetError::Parse {
+                origin: origin.to_string(),
+                line: b,
+                message: "blank line between slices (a slice missing?)".into(),
+            });
+        }
+        blank_at = None;
         let mut vals = Vec::with_capacity(TDTK_BEAMS + 1);
         for tok in line.split_ascii_whitespace() {
             let v: f64 = tok.parse().map_err(|_| err(format!("not a number: {tok:?}")))?;
@@ -95,10 +113,28 @@ pub fn parse(text: &str, origin: &str) -> Result<TdtkScan, DatasetError> {
         if let Some(bad) = vals[1..].iter().find(|&&r| r < 0.0) {
             return Err(err(format!("negative range {bad}")));
         }
+        tilt3d_config::limits::check_in("tilt", vals[0], -90.0, 90.0).map_err(|e| err(e.to_string()))?;
         slices.push(TdtkSlice { tilt_deg: vals[0], ranges_cm: vals[1..].to_vec() });
+        lines_of.push(k + 1);
     }
     if slices.is_empty() {
         return Err(DatasetError::Parse { origin: origin.to_string(), line: 0, message: "no slices".into() });
+    }
+    if slices.len() >= 3 {
+        let mean = (slices[slices.len() - 1].tilt_deg - slices[0].tilt_deg) / (slices.len() - 1) as f64;
+        for (i, w) in slices.windows(2).enumerate() {
+            let step = w[1].tilt_deg - w[0].tilt_deg;
+            if mean == 0.0 || !(0.5..=1.5).contains(&(step / mean)) {
+                return Err(DatasetError::Parse {
+                    origin: origin.to_string(),
+                    line: lines_of[i + 1],
+                    message: format!(
+                        "tilt steps {step:.4}° from line {}, where the scan's mean step is {mean:.4}° (a slice missing or out of order?)",
+                        lines_of[i]
+                    ),
+                });
+            }
+        }
     }
     Ok(TdtkScan { slices })
 }

@@ -31,7 +31,8 @@ struct Cli {
     fresh: bool,
     /// Fault injection for tests of the overload policy: sleep this long
     /// inside each scan's processing, as a machine beyond its load would.
-    #[arg(long, default_value_t = 0.0, value_name = "MS")]
+    #[arg(long, default_value_t = 0.0, value_name = "MS",
+          value_parser = |s: &str| tilt3d_config::limits::parse_in(s, 0.0, 1000.0))]
     inject_delay_ms: f64,
 }
 
