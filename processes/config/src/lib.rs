@@ -19,8 +19,8 @@ mod turntable;
 pub mod validate;
 
 pub use mapping::{
-    BlindAreaPolicy, CheckpointPolicy, DafConfig, FlatnessConfig, GridConfig, MapperConfig, SigmaPolicy,
-    SmoothingConfig,
+    BlindAreaPolicy, CheckpointPolicy, DafConfig, EdgeFilterConfig, FilterConfig, FilterKind, FlatnessConfig,
+    GridConfig, MapperConfig, SigmaPolicy, SmoothingConfig,
 };
 pub use mount::MountConfig;
 pub use process::{IpcConfig, LogConfig, PoseConfig, RealtimeConfig};
@@ -37,6 +37,7 @@ pub struct RobotConfig {
     pub turntable: TurntableConfig,
     pub pose: PoseConfig,
     pub daf: DafConfig,
+    pub filter: FilterConfig,
     pub grid: GridConfig,
     pub smoothing: SmoothingConfig,
     pub flatness: FlatnessConfig,
@@ -53,6 +54,7 @@ impl Validate for RobotConfig {
         v.section("turntable", |v| self.turntable.validate(v));
         v.section("pose", |v| self.pose.validate(v));
         v.section("daf", |v| self.daf.validate(v));
+        v.section("filter", |v| self.filter.validate(v));
         v.section("grid", |v| self.grid.validate(v));
         v.section("smoothing", |v| self.smoothing.validate(v));
         v.section("flatness", |v| self.flatness.validate(v));

@@ -54,6 +54,85 @@ impl Validate for DafConfig {
     }
 }
 
+/// Which beam filter the mapper runs (both keep the one-scan delay).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FilterKind {
+    /// The paper's dynamic adaptive filter, Eq. 9–11 exactly (`[daf]`).
+    Daf,
+    /// The edge-aware filter (`[filter.edge_aware]`; tilt3d-mapper's
+    /// `edge_filter` module): mixed pixels between two surfaces, pulse noise
+    /// on none, isolated returns.
+    EdgeAware,
+}
+
+/// The beam filter: `kind` and the edge-aware filter's parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FilterConfig {
+    pub kind: FilterKind,
+    pub edge_aware: EdgeFilterConfig,
+}
+
+impl Default for FilterConfig {
+    fn default() -> Self {
+        Self { kind: FilterKind::Daf, edge_aware: EdgeFilterConfig::default() }
+    }
+}
+
+impl Validate for FilterConfig {
+    fn validate(&self, v: &mut Violations) {
+        v.section("edge_aware", |v| self.edge_aware.validate(v));
+    }
+}
+
+/// Parameters of the edge-aware filter (σ is σ_static of the range table).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EdgeFilterConfig {
+    /// Ranged beams on each side that the line fits use.
+    pub fit_beams: usize,
+    /// An edge: the two adjacent beams differ by more than this many σ.
+    pub jump_sigmas: f64,
+    /// A range off a fit by more than this many σ (with the slope term) is not on its surface.
+    pub allowance_sigmas: f64,
+    /// Pulse noise: off both fits by more than `pulse_factor` allowances …
+    pub pulse_factor: f64,
+    /// … plus this margin, cm.
+    pub pulse_margin_cm: f64,
+    /// The scanner's scan-to-scan beam direction jitter (1 σ), degrees.
+    pub beam_jitter_deg: f64,
+    /// While robot and table stand still, a return no cross neighbour
+    /// confirms within this is rejected, cm.
+    pub still_delta_cm: f64,
+}
+
+impl Default for EdgeFilterConfig {
+    fn default() -> Self {
+        Self {
+            fit_beams: 8,
+            jump_sigmas: 6.0,
+            allowance_sigmas: 2.0,
+            pulse_factor: 4.0,
+            pulse_margin_cm: 3.0,
+            beam_jitter_deg: 0.1,
+            still_delta_cm: 3.0,
+        }
+    }
+}
+
+impl Validate for EdgeFilterConfig {
+    fn validate(&self, v: &mut Violations) {
+        v.range("fit_beams", self.fit_beams as f64, 3.0, 32.0);
+        v.range("jump_sigmas", self.jump_sigmas, 0.5, 100.0);
+        v.range("allowance_sigmas", self.allowance_sigmas, 0.5, 20.0);
+        v.range("pulse_factor", self.pulse_factor, 1.0, 100.0);
+        v.range("pulse_margin_cm", self.pulse_margin_cm, 0.0, 100.0);
+        v.range("beam_jitter_deg", self.beam_jitter_deg, 0.0, 5.0);
+        v.range("still_delta_cm", self.still_delta_cm, 0.1, 100.0);
+    }
+}
+
 /// The elevation grid (Eq. 8).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

@@ -83,6 +83,11 @@ impl DafThreshold {
         Self { cfg: *cfg }
     }
 
+    /// Robot and table both still (the `still_*` thresholds of `[daf]`).
+    pub fn is_still(&self, m: &Motion) -> bool {
+        self.robot_still(m) && self.table_still(m)
+    }
+
     fn robot_still(&self, m: &Motion) -> bool {
         m.robot_speed_cmps.abs() < self.cfg.still_speed_cmps && m.robot_yaw_rate_dps.abs() < self.cfg.still_rate_dps
     }

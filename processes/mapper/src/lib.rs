@@ -19,6 +19,7 @@
 pub mod checkpoint;
 pub mod daf;
 pub mod datasets;
+pub mod edge_filter;
 pub mod error_budget;
 pub mod export;
 pub mod flatness;

@@ -19,13 +19,14 @@
 use std::path::Path;
 
 use nalgebra::{Matrix3, Vector3};
-use tilt3d_config::{MountConfig, RobotConfig};
+use tilt3d_config::{FilterKind, MountConfig, RobotConfig};
 use tilt3d_shared_types::{
     FlatnessVerdict, GridTile, MAX_BEAMS, PoseStamped, RangeUnit, ScanPacket, StripState, TurntableState,
 };
 
 use crate::MapperError;
 use crate::daf::{DafThreshold, DafVerdict, Motion, judge_beam, range_word_to_cm};
+use crate::edge_filter::{EdgeAwareFilter, RejectReason};
 use crate::error_budget::{ErrorInputs, height_error_cm_sc};
 use crate::flatness::{PlanarPose, StripSummary, fill_tile, fill_tile_cells, fill_verdict, judge_strip};
 use crate::frames::{RigidTransform, robot_to_world_sc, scanner_to_robot_sc};
@@ -81,6 +82,8 @@ pub struct ScanReport {
     pub height_error_cm: [f32; MAX_BEAMS],
     /// Eq. 11 δ each ranged beam was judged with, cm; NaN otherwise.
     pub delta_cm: [f32; MAX_BEAMS],
+    /// Why each rejected beam was rejected ([`RejectReason`] as u8; 0 for the others).
+    pub reject_reasons: [u8; MAX_BEAMS],
     pub counts: BeamCounts,
     /// Whether scan i−1 / i+1 took part in the DAF.
     pub had_prev_neighbour: bool,
@@ -107,6 +110,7 @@ impl ScanReport {
             points_world_m: [[f32::NAN; 3]; MAX_BEAMS],
             height_error_cm: [f32::NAN; MAX_BEAMS],
             delta_cm: [f32::NAN; MAX_BEAMS],
+            reject_reasons: [RejectReason::None as u8; MAX_BEAMS],
             counts: BeamCounts::default(),
             had_prev_neighbour: false,
             had_next_neighbour: false,
@@ -139,6 +143,8 @@ pub struct MapperCounters {
     pub beams_used: u64,
     pub beams_no_echo: u64,
     pub beams_daf_rejected: u64,
+    /// The rejected beams by reason ([`RejectReason`]: daf, mixed, pulse, isolated).
+    pub rejected_by_reason: [u64; 5],
     pub beams_unused: u64,
     pub beams_state_missing: u64,
     pub turntable_refused: u64,
@@ -191,6 +197,8 @@ struct FrameCache {
 pub struct Mapper {
     mount: MountConfig,
     threshold: DafThreshold,
+    filter_kind: FilterKind,
+    edge: EdgeAwareFilter,
     max_range_cm: f64,
     cfg: RobotConfig,
     table: History<TurntableState>,
@@ -245,6 +253,8 @@ impl Mapper {
         Ok(Self {
             mount: cfg.mount,
             threshold: DafThreshold::new(&cfg.daf),
+            filter_kind: cfg.filter.kind,
+            edge: EdgeAwareFilter::new(&cfg.filter.edge_aware, MAX_BEAMS),
             max_range_cm: cfg.grid.max_range_m * 100.0,
             table: History::new(HISTORY_CAPACITY, max_age_ns),
             poses: History::new(HISTORY_CAPACITY, max_age_ns),
@@ -463,11 +473,15 @@ impl Mapper {
         r.points_world_m[..n].fill([f32::NAN; 3]);
         r.height_error_cm[..n].fill(f32::NAN);
         r.delta_cm[..n].fill(f32::NAN);
+        r.reject_reasons[..n].fill(RejectReason::None as u8);
         r.counts = BeamCounts::default();
         r.had_prev_neighbour = prev.is_some();
         r.had_next_neighbour = next.is_some();
         r.degraded = self.degraded;
         r.forgotten_cells = 0;
+        if self.filter_kind == FilterKind::EdgeAware {
+            self.edge.prepare(&self.held[cur].cm[..n], f64::from(packet.resolution_cdeg) / 100.0);
+        }
         let mut stats = GridScanStats::default();
         let mut bbox: Option<(i32, i32, i32, i32)> = None;
         self.grid.begin_scan();
@@ -503,6 +517,9 @@ impl Mapper {
         c.beams_used += u64::from(r.counts.used);
         c.beams_no_echo += u64::from(r.counts.no_echo);
         c.beams_daf_rejected += u64::from(r.counts.daf_rejected);
+        for &why in &r.reject_reasons[..n] {
+            c.rejected_by_reason[usize::from(why).min(4)] += u64::from(why != 0);
+        }
         c.beams_unused += u64::from(r.counts.unused);
         c.beams_state_missing += u64::from(r.counts.state_missing);
         c.degraded_scans += u64::from(self.degraded);
@@ -545,13 +562,29 @@ impl Mapper {
         self.report.delta_cm[j] = delta as f32;
         let prev_cm = prev.map(|s| &self.held[s].cm[..]);
         let next_cm = next.map(|s| &self.held[s].cm[..]);
-        match judge_beam(prev_cm, &self.held[cur].cm, next_cm, j, delta) {
-            DafVerdict::Accept => {}
-            DafVerdict::NoEcho => return BeamDecision::NoEcho,
-            DafVerdict::Reject => {
-                self.place_rejected(j, rho_cm, &table, &pose);
-                return BeamDecision::DafRejected;
+        let why = match self.filter_kind {
+            FilterKind::Daf => match judge_beam(prev_cm, &self.held[cur].cm, next_cm, j, delta) {
+                DafVerdict::Accept => RejectReason::None,
+                DafVerdict::NoEcho => return BeamDecision::NoEcho,
+                DafVerdict::Reject => RejectReason::Daf,
+            },
+            FilterKind::EdgeAware => {
+                let n = self.held[cur].count();
+                let still = self.threshold.is_still(&motion);
+                self.edge.judge(
+                    prev_cm.map(|p| &p[..n]),
+                    &self.held[cur].cm[..n],
+                    next_cm.map(|p| &p[..n]),
+                    j,
+                    still,
+                    delta,
+                )
             }
+        };
+        if why != RejectReason::None {
+            self.report.reject_reasons[j] = why as u8;
+            self.place_rejected(j, rho_cm, &table, &pose);
+            return BeamDecision::DafRejected;
         }
         if f64::from(rho_cm) > self.max_range_cm {
             self.report.counts.beyond_range += 1;
