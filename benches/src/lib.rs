@@ -13,7 +13,7 @@
 //!
 //! Every run prints a table and writes JSON with the machine it ran on
 //! (cores, CPU model, kernel, load). Numbers from different runs are not
-//! comparable on a shared 2-core VM (iceoryx2-notes.md §2.2): compare within
+//! comparable on a shared 2-core VM (docs/iceoryx2-notes.md §2.2): compare within
 //! one run.
 //!
 //! # How to run

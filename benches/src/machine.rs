@@ -1,5 +1,5 @@
 //! What machine a result came from: cores, CPU model, kernel and load. A
-//! latency number without it cannot be compared (iceoryx2-notes.md §2.2:
+//! latency number without it cannot be compared (docs/iceoryx2-notes.md §2.2:
 //! cross-core wake-ups on this kind of VM vary ~8× with load).
 
 use serde::Serialize;

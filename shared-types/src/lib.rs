@@ -5,7 +5,7 @@
 //! Every type here is `#[repr(C)]`, `Copy`, `bytemuck::Pod` and iceoryx2
 //! `ZeroCopySend`, with a compile-time size and alignment assertion. The
 //! iceoryx2 type check compares only type name, size and alignment
-//! (iceoryx2-notes.md §1.3), so every type name carries [`WIRE_VERSION`]:
+//! (docs/iceoryx2-notes.md §1.3), so every type name carries [`WIRE_VERSION`]:
 //! **bump it on any layout change** and processes built from different
 //! commits refuse to connect instead of misreading bytes.
 //!
@@ -35,8 +35,8 @@ pub const MAX_BEAMS: usize = 401;
 
 /// Range values at or above this are not distances: the scanner reported
 /// "no echo" (out of range, low reflectivity, grazing incidence), dazzle or an
-/// invalid measurement (system.md §1, §6.3). The driver maps the scanner's own
-/// codes (`mask − 8 ..= mask` of the distance field, lms2xx-protocol.md §4.2)
+/// invalid measurement (docs/system.md §1, §6.3). The driver maps the scanner's own
+/// codes (`mask − 8 ..= mask` of the distance field, docs/lms2xx-protocol.md §4.2)
 /// onto `NO_ECHO_MIN + (code − (mask − 8))`, so the reason survives.
 pub const NO_ECHO_MIN: u16 = 8192;
 /// Scanner code "measured value > maximum value" (0x1FF7 in 13-bit modes).
@@ -52,7 +52,7 @@ pub const NO_ECHO_DAZZLE: u16 = NO_ECHO_MIN + 7;
 /// Scanner code "measurement not valid" (0x1FFF).
 pub const NO_ECHO_INVALID: u16 = NO_ECHO_MIN + 8;
 
-/// One mirror revolution of the LMS291: 75 rev/s (system.md §1).
+/// One mirror revolution of the LMS291: 75 rev/s (docs/system.md §1).
 pub const LMS_REVOLUTION_NS: u64 = 13_333_333;
 
 /// Units of [`ScanPacket::ranges`].
@@ -109,7 +109,7 @@ pub struct ScanPacket {
     pub interlace: u8,
     /// [`RangeUnit`] as u8.
     pub unit: u8,
-    /// The scanner's status byte of this telegram (lms2xx-protocol.md §1.4).
+    /// The scanner's status byte of this telegram (docs/lms2xx-protocol.md §1.4).
     pub telegram_status: u8,
     /// Reserved, zero.
     pub _reserved: u8,
@@ -119,7 +119,7 @@ pub struct ScanPacket {
     pub _reserved2: [u8; 2],
     /// Query mode: from the request written to the last byte of its reply,
     /// µs, so `host_receive_stamp_ns − 1000 · reply_wait_us` is when the
-    /// host's 40 ms query cycle asked for this scan (system.md §1). 0 when
+    /// host's 40 ms query cycle asked for this scan (docs/system.md §1). 0 when
     /// the scanner streams.
     pub reply_wait_us: u32,
     /// Distances in `unit`; values ≥ [`NO_ECHO_MIN`] are no-echo codes.
@@ -170,7 +170,7 @@ impl ScanPacket {
 
     /// Scan phase of beam `j` in mirror revolutions since beam 0.
     ///
-    /// Interlace model (lms2xx-protocol.md §4.4): a scan of `interlace`
+    /// Interlace model (docs/lms2xx-protocol.md §4.4): a scan of `interlace`
     /// revolutions measures beams `j ≡ p (mod interlace)` in revolution `p`,
     /// each revolution sweeping the field of view in `fov/360` of a turn.
     fn beam_phase(&self, j: usize) -> f64 {
@@ -192,7 +192,7 @@ impl ScanPacket {
 
     /// The time of beam `j`, interpolated between `first_beam_stamp_ns` and
     /// `last_beam_stamp_ns` by the interlace model. The table turns up to
-    /// 0.43° within one scan (system.md §2), so each beam is transformed with
+    /// 0.43° within one scan (docs/system.md §2), so each beam is transformed with
     /// the turntable angles and robot pose of this time, not the scan's.
     pub fn beam_stamp_ns(&self, j: usize) -> u64 {
         let n = usize::from(self.value_count);
@@ -266,7 +266,7 @@ pub mod turntable_faults {
     pub const PITCH_LIMIT: u32 = 1 << 3;
 }
 
-/// The turntable's angles at one instant (system.md §2), published at ≥ 200 Hz.
+/// The turntable's angles at one instant (docs/system.md §2), published at ≥ 200 Hz.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable, ZeroCopySend)]
 #[type_name("tilt3d.TurntableState.v2")]
@@ -299,7 +299,7 @@ pub mod pose_flags {
     pub const STATIONARY: u32 = 1 << 1;
 }
 
-/// The robot's dead-reckoned pose (system.md §4, Eq. 6–7), ≥ 100 Hz.
+/// The robot's dead-reckoned pose (docs/system.md §4, Eq. 6–7), ≥ 100 Hz.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable, ZeroCopySend)]
 #[type_name("tilt3d.PoseStamped.v2")]
@@ -334,7 +334,7 @@ pub struct PoseStamped {
 const _: () = assert!(core::mem::size_of::<PoseStamped>() == 104);
 const _: () = assert!(core::mem::align_of::<PoseStamped>() == 8);
 
-/// Side of a [`GridTile`] in cells: the 100 × 100 local map of system.md §9.
+/// Side of a [`GridTile`] in cells: the 100 × 100 local map of docs/system.md §9.
 pub const TILE_CELLS: usize = 100;
 
 /// Elevation code of a cell that was never observed (distinct from height 0).
@@ -344,7 +344,7 @@ pub const OBSTACLE_UNKNOWN: i8 = -1;
 /// Highest obstacle-memory value (Eq. 14 cap).
 pub const OBSTACLE_MAX: i8 = 9;
 
-/// The 100 × 100-cell local map around the robot (system.md §9), one sample.
+/// The 100 × 100-cell local map around the robot (docs/system.md §9), one sample.
 ///
 /// Cell `(a, b)` (row `a` along x, column `b` along y) is grid cell
 /// `m = origin_m + a`, `n = origin_n + b` (Eq. 8: m = ⌊x/3 cm⌋, n = ⌊y/3 cm⌋),
@@ -399,7 +399,7 @@ impl StripState {
     }
 }
 
-/// The flatness verdict of the front strip (system.md §9), once per cycle.
+/// The flatness verdict of the front strip (docs/system.md §9), once per cycle.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable, ZeroCopySend)]
 #[type_name("tilt3d.FlatnessVerdict.v2")]

@@ -2,7 +2,7 @@
 //!
 //! Each data stream is one publish-subscribe service plus an event service
 //! of the same name whose notification wakes the consumers
-//! (iceoryx2-notes.md §1.8): nobody polls.
+//! (docs/iceoryx2-notes.md §1.8): nobody polls.
 
 /// `ScanPacket`s from `tilt3d-scanner`, one per cycle (25 Hz).
 pub const SCAN: &str = "tilt3d/scan";

@@ -51,9 +51,9 @@ pub fn workspace_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("workspace root").to_path_buf()
 }
 
-/// `../shared/data` beside the workspace (read in place, never copied).
-pub fn shared_data() -> PathBuf {
-    workspace_root().parent().expect("parent").join("shared").join("data")
+/// The real SICK data vendored in `tests/data` (its README: provenance, licences).
+pub fn test_data() -> PathBuf {
+    workspace_root().join("tests").join("data")
 }
 
 /// A launch file in `dir` for the bundled obstacle course shortened to

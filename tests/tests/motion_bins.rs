@@ -45,7 +45,7 @@ fn turntable_process_runs_a_scenario_program_and_answers_commands() {
     let stepper = SharedStepper::new(StepperModel::new(cfg, monotonic_ns()));
     let device = VirtualStepper::spawn(&tty, stepper.clone()).unwrap();
     let config = group.write_config(&format!("[turntable]\ndevice = {:?}\n", tty.display().to_string()));
-    let scenario = tilt3d_tests::workspace_root().join("../shared/scenarios/rotating-table.toml");
+    let scenario = tilt3d_tests::workspace_root().join("processes/sim/scenarios/rotating-table.toml");
     let mut child = ChildGuard::spawn(
         "tilt3d-turntable",
         Command::new(bin("tilt3d-turntable")).arg("--config").arg(&config).arg("--program").arg(&scenario),

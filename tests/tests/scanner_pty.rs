@@ -375,8 +375,7 @@ impl Host {
 }
 
 fn peer_telegrams(peer: &str) -> Vec<Vec<u8>> {
-    let path =
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/lms-telegrams/peer_host_telegrams.txt");
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/lms-telegrams/peer_host_telegrams.txt");
     std::fs::read_to_string(&path)
         .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
         .lines()

@@ -18,7 +18,7 @@ use tilt3d_tests::{ChildGuard, TestGroup, bin, collect_for, read_log};
 use tilt3d_turntable::{ControllerSettings, TurntableController};
 
 const TICK_NS: u64 = 5_000_000;
-/// The table's play (system.md §2): after a restart the side of the play
+/// The table's play (docs/system.md §2): after a restart the side of the play
 /// the table sits on is unknown, so the estimate may be off by half of it.
 const HALF_PLAY_DEG: f64 = 0.005;
 
@@ -115,7 +115,7 @@ fn turntable_process_adopts_the_controller_counts_after_kill_9() {
     let stepper = SharedStepper::new(StepperModel::new(cfg, monotonic_ns()));
     let device = VirtualStepper::spawn(&tty, stepper.clone()).unwrap();
     let config = group.write_config(&format!("[turntable]\ndevice = {:?}\n", tty.display().to_string()));
-    let scenario = tilt3d_tests::workspace_root().join("../shared/scenarios/rotating-table.toml");
+    let scenario = tilt3d_tests::workspace_root().join("processes/sim/scenarios/rotating-table.toml");
     let spawn = |n: u32| {
         let log = group.dir.path().join(format!("turntable-{n}.log"));
         let mut cmd = Command::new(bin("tilt3d-turntable"));

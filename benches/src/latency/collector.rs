@@ -9,11 +9,11 @@
 //!   (for scans, tiles and verdicts);
 //! - mapper: the scan that let the DAF judge a scan arrives → the tile (and
 //!   verdict) built from it is published. The DAF needs scan i+1 to judge
-//!   scan i (system.md §7), so a tile carries scan i's receive stamp
+//!   scan i (docs/system.md §7), so a tile carries scan i's receive stamp
 //!   (`GridTile::scan_receive_stamp_ns`) but cannot be made before scan i+1
 //!   arrived; that deliberate one-scan delay is reported on its own
 //!   (`daf_delay`) and the mapper's own time is measured from scan i+1;
-//! - the 40 ms cycle (system.md §1): in query mode the period between
+//! - the 40 ms cycle (docs/system.md §1): in query mode the period between
 //!   successive requests (`ScanPacket::request_stamp_ns`) and its deviation
 //!   from the configured cycle; a cycle's deadline is its next request: a
 //!   deadline is missed when the query loop slipped (period > cycle +

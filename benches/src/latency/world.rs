@@ -11,7 +11,7 @@ use tilt3d_config::{RealtimeConfig, RobotConfig};
 /// How the simulated robot moves during the measurement.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Motion {
-    /// Back and forth over 4 m at 0.25 m/s (experiment 4 speed, system.md §11).
+    /// Back and forth over 4 m at 0.25 m/s (experiment 4 speed, docs/system.md §11).
     Drive,
     /// Standing still.
     Still,
@@ -22,7 +22,7 @@ const LEG_M: f64 = 4.0;
 /// Cruise speed, m/s.
 const SPEED_MPS: f64 = 0.25;
 
-/// A scenario (interfaces.md format) of `duration_s` seconds: the obstacle
+/// A scenario (docs/interfaces.md format) of `duration_s` seconds: the obstacle
 /// course's kind of world (boxes of 3–20 cm, a cylinder, a pedestrian)
 /// packed into 4 m, the scanner held at −45° pitch.
 pub fn scenario_toml(name: &str, duration_s: f64, motion: Motion) -> String {

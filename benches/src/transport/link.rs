@@ -297,7 +297,7 @@ impl Samples {
 }
 
 /// Sends the handshake until the child answers it (iceoryx2 connects a
-/// subscriber lazily, iceoryx2-notes.md §1.6); bounded by `timeout`.
+/// subscriber lazily, docs/iceoryx2-notes.md §1.6); bounded by `timeout`.
 pub fn connect(link: &mut dyn Link, timeout: Duration) -> Result<()> {
     let start = Instant::now();
     while start.elapsed() < timeout {

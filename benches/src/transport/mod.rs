@@ -8,7 +8,7 @@
 //! message, stamps it (CLOCK_MONOTONIC, the last write before sending) and
 //! sends it; the child wakes, replies with a freshly produced message that
 //! carries its receive stamp; the parent wakes and records the round trip
-//! and both one-way times. Nobody spins (iceoryx2-notes.md §2.2: two
+//! and both one-way times. Nobody spins (docs/iceoryx2-notes.md §2.2: two
 //! spinning peers on one core took 8 ms per round trip).
 //!
 //! Transports:

@@ -16,10 +16,10 @@ use serde::{Deserialize, Serialize};
 use tilt3d_shared_types::{GridTile, RangeUnit, ScanPacket, TILE_CELLS};
 
 /// Side of the whole-map layer: the 300 × 300-cell (9 m × 9 m) area of
-/// system.md §9 (obstacle forgetting), 3 cm cells.
+/// docs/system.md §9 (obstacle forgetting), 3 cm cells.
 pub const LAYER_CELLS: usize = 300;
 
-/// Beams of the 180°/0.5° scan the group runs (system.md §1).
+/// Beams of the 180°/0.5° scan the group runs (docs/system.md §1).
 const SCAN_BEAMS: usize = 361;
 
 /// One elevation layer of the whole 300 × 300 map, ~176 KiB: what a map

@@ -11,7 +11,7 @@ pub fn monotonic_ns() -> u64 {
 }
 
 /// Sleeps until the absolute CLOCK_MONOTONIC time `deadline_ns`. Absolute
-/// sleeps do not drift the way relative ones do (iceoryx2-notes.md §1.8:
+/// sleeps do not drift the way relative ones do (docs/iceoryx2-notes.md §1.8:
 /// `node.wait(40ms)` drifts to 40.3–40.7 ms periods).
 pub fn sleep_until_ns(deadline_ns: u64) {
     let ts = libc::timespec {

@@ -3,7 +3,7 @@
 //! that sleep until notified.
 //!
 //! Every data stream is a publish-subscribe service plus an event service
-//! of the same name (iceoryx2-notes.md §1.8, §6). Producers send, then
+//! of the same name (docs/iceoryx2-notes.md §1.8, §6). Producers send, then
 //! notify [`event_id::DATA`]; consumers attach their listener to a WaitSet
 //! and drain their subscriber when woken. The event service also reports
 //! producers created, dropped and dead, so a consumer can tell a restart from
@@ -72,7 +72,7 @@ pub struct Qos {
 impl Qos {
     /// The QoS of each service of the group. Port limits have headroom (two
     /// per expected port) so a restarted process finds a slot even before
-    /// its dead predecessor is cleaned up (iceoryx2-notes.md §1.13, §6).
+    /// its dead predecessor is cleaned up (docs/iceoryx2-notes.md §1.13, §6).
     pub fn for_service(service: &str, ipc: &IpcConfig) -> Self {
         let base = Qos { history: 1, buffer: 4, max_publishers: 2, max_subscribers: 8, max_nodes: 24, max_loans: 2 };
         match service {

@@ -2,7 +2,7 @@
 //!
 //! - [`clock`]: CLOCK_MONOTONIC nanoseconds, the one clock of the group;
 //! - [`logging`]: tracing initialisation (env-filter; iceoryx2's own log
-//!   through its `tracing` feature, iceoryx2-notes.md §1.14);
+//!   through its `tracing` feature, docs/iceoryx2-notes.md §1.14);
 //! - [`ipc`]: the iceoryx2 node, the group's services with their QoS
 //!   ([`ipc::Qos`]), producers that publish + notify and consumers that wake on
 //!   the notification, dead-node cleanup, wire-version errors;

@@ -5,7 +5,7 @@ use tracing_subscriber::EnvFilter;
 
 /// Installs the global tracing subscriber: `RUST_LOG` if set, else
 /// `default_filter` (usually `RobotConfig::log.filter`). iceoryx2 filters by
-/// its own level before forwarding to tracing (iceoryx2-notes.md §1.14), so
+/// its own level before forwarding to tracing (docs/iceoryx2-notes.md §1.14), so
 /// its level is raised to Warn unless the filter asks for iceoryx2 debug.
 /// Logs go to stderr; calling this twice is harmless.
 pub fn init(role: &str, default_filter: &str) {

@@ -1,5 +1,5 @@
 //! The robot's configuration: one TOML file, every section with the
-//! defaults of system.md, strictly parsed (`deny_unknown_fields`: a typo is
+//! defaults of docs/system.md, strictly parsed (`deny_unknown_fields`: a typo is
 //! an error that names the key and its line) and validated (an out-of-range
 //! value is an error that names the dotted key).
 //!

@@ -1,4 +1,4 @@
-//! Mapping-core parameters (system.md §5, §7–§9) and the mapper process.
+//! Mapping-core parameters (docs/system.md §5, §7–§9) and the mapper process.
 
 use std::path::PathBuf;
 
@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::{Validate, Violations};
 
-/// Which σ(ρ) of the range table (system.md §1) the DAF threshold uses.
+/// Which σ(ρ) of the range table (docs/system.md §1) the DAF threshold uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum SigmaPolicy {
@@ -158,11 +158,11 @@ pub struct GridConfig {
     /// Cap of the running mean's observation count (older observations decay
     /// with weight 1/cap per new one).
     pub max_averaged_observations: u32,
-    /// Free-space evidence (system.md §5, §9): a lower observation only
+    /// Free-space evidence (docs/system.md §5, §9): a lower observation only
     /// replaces a cell's height once a beam's ray has passed through the
     /// cell's column below that height. The last `free_space_margin_m` of a
     /// ray (along it) proves nothing: range noise (3 σ_static = 3 cm,
-    /// system.md §1) can put the end point behind the surface it hit, metres.
+    /// docs/system.md §1) can put the end point behind the surface it hit, metres.
     pub free_space_margin_m: f64,
     /// How many cells before that margin each ray checks (one per cell of
     /// horizontal travel); 0 disables free-space evidence, so no height is
@@ -211,7 +211,7 @@ impl Validate for GridConfig {
     }
 }
 
-/// What the map assumes in cells nothing was seen in (system.md §6.4).
+/// What the map assumes in cells nothing was seen in (docs/system.md §6.4).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum BlindAreaPolicy {
@@ -249,7 +249,7 @@ impl Default for SmoothingConfig {
     /// Gaussian as h / (1 + 2e^(−k) + 2e^(−4k)) between the two cells next to
     /// it: 0.91 h at k = 3 (a 5 cm step stays a 4.55 cm gradient, above the
     /// 4 cm threshold; 3 cm becomes 2.7 cm), but only 0.79 h at k = 2 and
-    /// 0.40 h at k = 0.5, which would hide every 5 cm obstacle (system.md §9).
+    /// 0.40 h at k = 0.5, which would hide every 5 cm obstacle (docs/system.md §9).
     /// Noise is the median's job; the Gaussian's main job here is hole filling.
     fn default() -> Self {
         Self {
@@ -278,7 +278,7 @@ impl Validate for SmoothingConfig {
 #[serde(deny_unknown_fields, default)]
 pub struct FlatnessConfig {
     /// Gradient above which a cell is an obstacle, cm, judged on unquantised
-    /// cell heights (system.md §9: a 5 cm step is an obstacle, 3 cm is not).
+    /// cell heights (docs/system.md §9: a 5 cm step is an obstacle, 3 cm is not).
     pub threshold_cm: f64,
     /// Added to the obstacle memory per observation with g > threshold (Eq. 14).
     pub obstacle_increment: i32,

@@ -1,4 +1,4 @@
-//! Scanner geometry on the robot (system.md §4, Eq. 2).
+//! Scanner geometry on the robot (docs/system.md §4, Eq. 2).
 
 use serde::{Deserialize, Serialize};
 

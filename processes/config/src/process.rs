@@ -16,7 +16,7 @@ pub struct IpcConfig {
     /// iceoryx2 `global.prefix` of every shared-memory segment.
     pub prefix: String,
     /// A consumer whose producer was silent for this long runs the dead-node
-    /// check, ms (3 cycles, iceoryx2-notes.md §6).
+    /// check, ms (3 cycles, docs/iceoryx2-notes.md §6).
     pub deadline_ms: u64,
     /// Scan history kept by the scanner's service for a restarted mapper, scans
     /// (≥ 1 s at 25 Hz).

@@ -1,4 +1,4 @@
-//! The LMS291 driver's settings (system.md §1, lms2xx-protocol.md).
+//! The LMS291 driver's settings (docs/system.md §1, docs/lms2xx-protocol.md).
 
 use std::path::PathBuf;
 
@@ -10,7 +10,7 @@ use crate::{Validate, Violations};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum AcquisitionMode {
-    /// The host asks for each scan (`30 01`) on its 40 ms cycle (system.md §1).
+    /// The host asks for each scan (`30 01`) on its 40 ms cycle (docs/system.md §1).
     Query,
     /// The scanner streams every scan (`20 24`, 37.5 Hz at 0.5°).
     Continuous,
@@ -38,7 +38,7 @@ pub struct ScannerConfig {
     pub field_of_view_deg: u32,
     pub unit: ScannerUnit,
     pub mode: AcquisitionMode,
-    /// Host query cycle, ms (system.md §1: 40 ms).
+    /// Host query cycle, ms (docs/system.md §1: 40 ms).
     pub cycle_ms: u32,
     /// Time for the lone ACK byte after a request, ms (protocol §2: 60 ms + margin).
     pub ack_timeout_ms: u32,
@@ -53,7 +53,7 @@ pub struct ScannerConfig {
     /// byte on the wire, µs (timestamp model).
     pub response_latency_us: u32,
     /// Silence inside a telegram after which it counts as cut short, ms
-    /// (sicktoolbox: 35 ms; lms2xx-protocol.md §2). 20 byte times at the
+    /// (sicktoolbox: 35 ms; docs/lms2xx-protocol.md §2). 20 byte times at the
     /// line rate are added.
     pub inter_byte_timeout_ms: u32,
 }

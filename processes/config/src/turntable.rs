@@ -1,4 +1,4 @@
-//! The pan/tilt turntable (system.md §2) and its motion programs.
+//! The pan/tilt turntable (docs/system.md §2) and its motion programs.
 
 use std::path::PathBuf;
 
@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::{Validate, Violations};
 
-/// Hardware limits of the table (system.md §2).
+/// Hardware limits of the table (docs/system.md §2).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TurntableLimits {
@@ -20,7 +20,7 @@ pub struct TurntableLimits {
     pub accel_dps2: f64,
     /// Table motion per motor pulse: 1.8°/step, 10× microstepping, gear 180.
     pub deg_per_pulse: f64,
-    /// Gear play between motor and table, degrees (system.md §2: the 0.01°
+    /// Gear play between motor and table, degrees (docs/system.md §2: the 0.01°
     /// repeatability is backlash). The controller's angle bookkeeping models it.
     pub backlash_deg: f64,
 }
@@ -50,7 +50,7 @@ impl TurntableLimits {
     }
 }
 
-/// One segment of a motion program (interfaces.md `[[turntable]]`). Programs
+/// One segment of a motion program (docs/interfaces.md `[[turntable]]`). Programs
 /// run their segments in order and then repeat the last one.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
@@ -85,7 +85,7 @@ impl TurntableSegment {
     }
 
     /// The segment's speed after clamping to the hardware maximum of its
-    /// axis (interfaces.md: speeds default to and are clamped to the maxima).
+    /// axis (docs/interfaces.md: speeds default to and are clamped to the maxima).
     pub fn clamped_speed_dps(&self, limits: &TurntableLimits) -> f64 {
         match *self {
             Self::Hold { .. } => 0.0,

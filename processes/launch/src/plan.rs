@@ -112,7 +112,7 @@ pub enum PlanError {
 }
 
 /// What the launcher needs to know of the scenario (the simulator owns the
-/// full format; these two keys are required by interfaces.md).
+/// full format; these two keys are required by docs/interfaces.md).
 #[derive(Debug, Clone, Deserialize)]
 struct ScenarioHead {
     name: String,

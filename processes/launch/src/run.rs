@@ -176,7 +176,7 @@ pub fn run(plan: &LaunchPlan) -> Result<RunSummary> {
                 args.push(format!("{x},{y},{h}").into());
             }
             "mapper" => {
-                // The beam decisions of the whole run (interfaces.md), next to the export.
+                // The beam decisions of the whole run (docs/interfaces.md), next to the export.
                 let scans = ((plan.duration_s + plan.start_delay_s + plan.extra_time_s + 5.0) * 30.0) as usize;
                 args.push("--beam-log-scans".into());
                 args.push(scans.to_string().into());

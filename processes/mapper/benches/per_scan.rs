@@ -1,4 +1,4 @@
-//! The full per-scan path (system.md §10) for a 361-beam scan: state pushes
+//! The full per-scan path (docs/system.md §10) for a 361-beam scan: state pushes
 //! and per-beam interpolation, DAF, Eq. 1–7 transforms, grid update, median
 //! and Gaussian of the touched cells, gradient, obstacle memory, plus the
 //! front-strip verdict: a robot driving back and forth at ≤ 0.24 m/s with

@@ -1,4 +1,4 @@
-//! Prints the DAF trade-off (system.md §7): for δ over a range of multiples
+//! Prints the DAF trade-off (docs/system.md §7): for δ over a range of multiples
 //! of σ, the share of clean ranges lost against the share of mixed pixels
 //! (edge at 1.5 m, background 0.8 m behind) and pulse noise rejected.
 //! `cargo run --release -p tilt3d-mapper --example daf_tradeoff`

@@ -1,4 +1,4 @@
-//! Dynamic adaptive filter, DAF (system.md §7, Eq. 9–11).
+//! Dynamic adaptive filter, DAF (docs/system.md §7, Eq. 9–11).
 //!
 //! For range ρ_{i,j} (scan i, beam j) the four cross neighbours of Eq. 10 are
 //! ρ_{i−1,j}, ρ_{i+1,j}, ρ_{i,j−1}, ρ_{i,j+1}; Eq. 9 takes
@@ -16,7 +16,7 @@
 //!   makes the filter compare non-neighbours;
 //! - Δρ_min is the minimum over the neighbours that exist. A return with no
 //!   neighbour at all cannot be confirmed by anything and is rejected: an
-//!   isolated return among no-echo beams is what pulse noise (system.md §6.2)
+//!   isolated return among no-echo beams is what pulse noise (docs/system.md §6.2)
 //!   looks like.
 //!
 //! Trade-off (measured in `tests/daf_tradeoff.rs`, table in
@@ -32,7 +32,7 @@
 
 use tilt3d_config::{DafConfig, SigmaPolicy};
 
-/// σ_static of the range table (system.md §1), cm, for range `d_cm`.
+/// σ_static of the range table (docs/system.md §1), cm, for range `d_cm`.
 pub fn sigma_static_cm(d_cm: f64) -> f64 {
     if d_cm <= 500.0 {
         1.0
@@ -47,7 +47,7 @@ pub fn sigma_static_cm(d_cm: f64) -> f64 {
     }
 }
 
-/// σ_system = 3·σ_static (system.md §1), cm.
+/// σ_system = 3·σ_static (docs/system.md §1), cm.
 pub fn sigma_system_cm(d_cm: f64) -> f64 {
     3.0 * sigma_static_cm(d_cm)
 }
@@ -106,7 +106,7 @@ impl DafThreshold {
             SigmaPolicy::Auto => sigma_system_cm(range_cm),
         };
         // A fully still scene with a fixed target has no v_target term
-        // (system.md §7 worked value δ = 1 cm) unless configured otherwise.
+        // (docs/system.md §7 worked value δ = 1 cm) unless configured otherwise.
         let v_target = if still && !self.cfg.v_target_when_still { 0.0 } else { self.cfg.v_target_cmps };
         delta_cm(sigma, v_target, motion.robot_speed_cmps)
     }
@@ -155,7 +155,7 @@ pub fn judge_beam(prev: Option<&[f32]>, cur: &[f32], next: Option<&[f32]>, j: us
 }
 
 /// Converts a raw range word to cm, NaN for the no-echo codes (≥ 8192, in
-/// either unit: the codes are the same 13-bit words, system.md §1).
+/// either unit: the codes are the same 13-bit words, docs/system.md §1).
 pub fn range_word_to_cm(word: u16, millimetres: bool) -> f32 {
     if word >= tilt3d_shared_types::NO_ECHO_MIN {
         f32::NAN

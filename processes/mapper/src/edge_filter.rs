@@ -21,7 +21,7 @@
 //!   lies between the two predictions;
 //! - **pulse**: the range misses both predictions by more than
 //!   `pulse_factor`·a + `pulse_margin_cm`: a return on no surface around it
-//!   (pulse noise, system.md §6.2);
+//!   (pulse noise, docs/system.md §6.2);
 //! - **isolated**: a return with no ranged neighbour in its scan (what
 //!   pulse noise among no-echo beams looks like), or, while robot and table
 //!   stand still, one that no cross neighbour (Eq. 10) confirms within

@@ -1,4 +1,4 @@
-//! Height error budget (system.md §4, Eq. 4–5).
+//! Height error budget (docs/system.md §4, Eq. 4–5).
 //!
 //! From Eq. 2 the height of a beam point in the robot frame is
 //! z = d₀ + sin γ_p·(d₂ + ρ cos λ) + cos γ_p·d₁ (pan does not change z), so
@@ -13,7 +13,7 @@
 
 use tilt3d_config::MountConfig;
 
-/// Δρ of Eq. 5: σ_system for ranges ≤ 5 m (system.md §1 table), cm.
+/// Δρ of Eq. 5: σ_system for ranges ≤ 5 m (docs/system.md §1 table), cm.
 pub const DELTA_RANGE_CM: f64 = 3.0;
 /// Δλ of Eq. 5: the 0.19° mixed-pixel band, radians (3.48·10⁻³).
 pub const DELTA_LAMBDA_RAD: f64 = 3.48e-3;
@@ -83,7 +83,7 @@ mod tests {
         let e = ErrorInputs::default();
         let at_1m = height_error_cm(&m, 100.0, 0.0, p, &e);
         let at_4m = height_error_cm(&m, 400.0, 0.0, p, &e);
-        // Eq. 5 gives 2.1349 and 2.1717 cm; system.md quotes them to two
+        // Eq. 5 gives 2.1349 and 2.1717 cm; docs/system.md quotes them to two
         // decimals as 2.14 and 2.17 (2.1349 ≈ 2.135 ↑ 2.14).
         assert!((at_1m - 2.1349).abs() < 5e-4, "{at_1m}");
         assert!((at_1m - 2.14).abs() < 0.0055, "{at_1m}");

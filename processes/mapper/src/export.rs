@@ -1,4 +1,4 @@
-//! The file contracts of interfaces.md: the map export directory
+//! The file contracts of docs/interfaces.md: the map export directory
 //! (`elevation.npy`, `obstacle.npy`, `meta.json`) and the per-beam decision
 //! files (`beams_seq.npy`, `beams_range_cm.npy`, `beams_decision.npy`),
 //! with readers for tests and tools.
@@ -13,7 +13,7 @@ use crate::grid::ElevationGrid;
 use crate::npy;
 use crate::pipeline::ScanReport;
 
-/// `meta.json` of a map export, keys exactly as interfaces.md lists them.
+/// `meta.json` of a map export, keys exactly as docs/interfaces.md lists them.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MapMeta {
     pub m0: i64,
@@ -161,7 +161,7 @@ impl BeamLog {
         } else if r.value_count != self.width {
             return Err(MapperError::BeamLogWidth { seq: r.seq, expected: self.width, got: r.value_count });
         }
-        // beams_seq.npy is uint32 (interfaces.md): the wire seq modulo 2³².
+        // beams_seq.npy is uint32 (docs/interfaces.md): the wire seq modulo 2³².
         self.seq.push(r.seq as u32);
         self.range_cm.extend_from_slice(r.ranges());
         self.decision.extend_from_slice(r.decisions());

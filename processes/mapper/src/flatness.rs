@@ -1,4 +1,4 @@
-//! Flatness and obstacle memory (system.md §9, Eq. 13–14): the update rule,
+//! Flatness and obstacle memory (docs/system.md §9, Eq. 13–14): the update rule,
 //! the front-strip verdict navigation reads and the local map tile.
 //!
 //! The gradient itself (Eq. 13, max |A − A_neighbour| over the 8
@@ -32,7 +32,7 @@ pub struct PlanarPose {
     pub heading_deg: f64,
 }
 
-/// The strip's counts and worst gradient (system.md §9).
+/// The strip's counts and worst gradient (docs/system.md §9).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct StripSummary {
     pub obstacle_cells: u16,

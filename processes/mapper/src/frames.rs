@@ -1,6 +1,6 @@
-//! From a range to a world point (system.md §4, Eq. 1–3, 6–7).
+//! From a range to a world point (docs/system.md §4, Eq. 1–3, 6–7).
 //!
-//! Sign conventions (system.md §4): robot frame x forward, y left, z up on
+//! Sign conventions (docs/system.md §4): robot frame x forward, y left, z up on
 //! the wheel-contact plane; table pitch γ_p positive *up* (so Eq. 2 takes
 //! Rot(y, −γ_p): the standard right-hand Rot(y, θ) tips x down for θ > 0);
 //! body pitch α positive nose-up (Eq. 6 takes Rot(y, −α)).
@@ -179,7 +179,7 @@ mod tests {
 
     #[test]
     fn y_is_rho_sin_lambda_at_zero_table_angles() {
-        // system.md §4 check of the Eq. 3 typo: at γ_h = γ_p = 0, y_r = ρ sin λ.
+        // docs/system.md §4 check of the Eq. 3 typo: at γ_h = γ_p = 0, y_r = ρ sin λ.
         let t = scanner_to_robot(&mount(), 0.0, 0.0);
         for &(rho, lam_deg) in &[(1.0, 30.0), (4.0, -60.0), (2.5, 89.5), (7.0, 10.0)] {
             let lam = f64::to_radians(lam_deg);
@@ -193,7 +193,7 @@ mod tests {
 
     #[test]
     fn pitched_down_45_sees_flat_ground_at_z_zero_for_every_floor_beam() {
-        // system.md §4: a scanner pitched to −45° at height d₀ sees flat
+        // docs/system.md §4: a scanner pitched to −45° at height d₀ sees flat
         // ground at z_r ≈ 0. Range to the floor along each beam, computed from
         // the scanner's height above the floor and the beam's depression.
         let m = mount();

@@ -1,4 +1,4 @@
-//! The sparse elevation grid (system.md §5, Eq. 8) with its per-scan update:
+//! The sparse elevation grid (docs/system.md §5, Eq. 8) with its per-scan update:
 //! cell heights → median → Gaussian smoothing and hole filling (Eq. 12) →
 //! gradient (Eq. 13) → obstacle memory (Eq. 14).
 //!
@@ -6,7 +6,7 @@
 //! original's truncation (which makes the cells at the axes twice as wide):
 //! x = −0.01 m is cell −1. Heights quantise as ⌊z / step⌋ (2 cm steps) for
 //! the map's representation; the unquantised height is kept too, and
-//! flatness is judged on it (system.md §9). Unknown is a distinct state
+//! flatness is judged on it (docs/system.md §9). Unknown is a distinct state
 //! (NaN inside, [`ELEVATION_UNKNOWN`](tilt3d_shared_types::ELEVATION_UNKNOWN)
 //! / NaN / −1 outside), never height 0.
 //!
@@ -1191,7 +1191,7 @@ impl ElevationGrid {
 
     /// The smoothed height of cell (m, n), metres, with the blind-area policy
     /// applied: under `Zero` a never-filled cell of an allocated chunk (the
-    /// explored area) reads as the wheel-contact plane (system.md §6.4).
+    /// explored area) reads as the wheel-contact plane (docs/system.md §6.4).
     #[inline]
     pub fn smoothed_m(&self, m: i32, n: i32) -> Option<f32> {
         let (ci, l) = self.locate(m, n)?;
@@ -1271,7 +1271,7 @@ impl ElevationGrid {
         self.chunks[ci].obstacle[l] = value;
     }
 
-    /// Forgetting (system.md §9): −1 on every obstacle cell (memory ≥ 1) of
+    /// Forgetting (docs/system.md §9): −1 on every obstacle cell (memory ≥ 1) of
     /// the `side_cells`² square centred on cell (m, n). Returns the number of
     /// cells decremented.
     pub fn forget_square(&mut self, m: i32, n: i32, side_cells: u32) -> u32 {

@@ -1,5 +1,5 @@
 //! Timestamped histories of turntable and pose samples, so every beam gets
-//! the table angles and the robot pose of its own time (system.md §2: the
+//! the table angles and the robot pose of its own time (docs/system.md §2: the
 //! table turns up to 0.43° within one scan; Eq. 2 and Eq. 6 take the state
 //! at the beam's `beam_stamp_ns`).
 //!
@@ -120,7 +120,7 @@ impl Sample for TurntableState {
         }
     }
     fn lerp(a: &Self, b: &Self, f: f64) -> TableAt {
-        // Pan is limited to ±150° (system.md §2): it never wraps.
+        // Pan is limited to ±150° (docs/system.md §2): it never wraps.
         TableAt {
             pan_deg: lerp(a.pan_deg, b.pan_deg, f),
             pitch_deg: lerp(a.pitch_deg, b.pitch_deg, f),

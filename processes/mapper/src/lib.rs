@@ -1,4 +1,4 @@
-//! tilt3d mapping core (system.md §4–§10): a pure library, no IPC and no
+//! tilt3d mapping core (docs/system.md §4–§10): a pure library, no IPC and no
 //! I/O in the per-scan path. The process binary, the simulator and the
 //! replay tool drive it through [`Mapper`]:
 //!
@@ -13,7 +13,7 @@
 //! [`error_budget`] (Eq. 4–5), [`history`] (state at each beam's time),
 //! [`daf`] (Eq. 9–11), [`grid`] (Eq. 8), [`smoothing`] (Eq. 12),
 //! [`flatness`] (Eq. 13–14), [`pipeline`], then [`export`] and [`npy`]
-//! (interfaces.md), [`checkpoint`] and [`datasets`]; [`state_gate`] is the
+//! (docs/interfaces.md), [`checkpoint`] and [`datasets`]; [`state_gate`] is the
 //! rule feeding the samples that makes a run replayable exactly.
 
 pub mod checkpoint;

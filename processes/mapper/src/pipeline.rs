@@ -1,4 +1,4 @@
-//! The per-scan mapping pipeline (system.md §10): ranges → drop ≥ 8192 →
+//! The per-scan mapping pipeline (docs/system.md §10): ranges → drop ≥ 8192 →
 //! DAF (one-scan delay) → robot frame (Eq. 2) → world frame (Eq. 6–7) →
 //! grid (Eq. 8) → median → Gaussian (Eq. 12) → gradient (Eq. 13) → obstacle
 //! memory (Eq. 14); front strip and local tile on demand.
@@ -33,7 +33,7 @@ use crate::frames::{RigidTransform, robot_to_world_sc, scanner_to_robot_sc};
 use crate::grid::{ElevationGrid, GridScanStats, NearFilter};
 use crate::history::{Cursor, History, PoseAt, PushError, StateMiss, TableAt};
 
-/// Per-beam decision codes of `beams_decision.npy` (interfaces.md).
+/// Per-beam decision codes of `beams_decision.npy` (docs/interfaces.md).
 #[repr(u8)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum BeamDecision {
@@ -650,7 +650,7 @@ impl Mapper {
         }
     }
 
-    /// Time-driven forgetting (system.md §9): every `forget_period_s`, −1 on
+    /// Time-driven forgetting (docs/system.md §9): every `forget_period_s`, −1 on
     /// each obstacle cell of the `forget_area_cells`² square around the
     /// robot at (x, y). Called by every scan with its time; the process may
     /// call it from a timer too. Returns the cells decremented.
@@ -748,7 +748,7 @@ impl Mapper {
         tile.scan_receive_stamp_ns = self.last_scan_receive_ns;
     }
 
-    /// Writes the map export directory (interfaces.md).
+    /// Writes the map export directory (docs/interfaces.md).
     pub fn export_map(&self, dir: &Path, stamp_ns: u64) -> Result<(), MapperError> {
         let robot = self.latest_pose().unwrap_or(PlanarPose { x_m: 0.0, y_m: 0.0, heading_deg: 0.0 });
         crate::export::write_map_export(&self.grid, dir, stamp_ns, &robot)

@@ -1,4 +1,4 @@
-//! Median + Gaussian smoothing and hole filling (system.md §8, Eq. 12).
+//! Median + Gaussian smoothing and hole filling (docs/system.md §8, Eq. 12).
 //!
 //! The map keeps, per cell, the median of the known raw heights in its
 //! (2r+1)² window (r = `median_radius_cells`) and the Gaussian sums of
@@ -7,7 +7,7 @@
 //! with w(i, j) = e^(−k(i²+j²)). The smoothed height is N / D: normalised by
 //! the weights of the cells that actually have a value, as Eq. 12 asks. A
 //! cell without a raw height of its own is filled (interpolated) when
-//! K ≥ `min_known_for_fill`, which closes scanning gaps (system.md §6.5).
+//! K ≥ `min_known_for_fill`, which closes scanning gaps (docs/system.md §6.5).
 //!
 //! The sums are updated incrementally: a median that changes by Δ adds w·Δ
 //! to the N of the (2R+1)² cells around it (and w to D, 1 to K when it became

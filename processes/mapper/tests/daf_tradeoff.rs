@@ -1,4 +1,4 @@
-//! The DAF's trade-off curve (system.md §7), measured through the filter.
+//! The DAF's trade-off curve (docs/system.md §7), measured through the filter.
 
 #[path = "common/daf_sim.rs"]
 mod daf_sim;
@@ -7,7 +7,7 @@ mod daf_sim;
 fn clean_loss_matches_system_md_and_mixed_pixels_go() {
     let sigma = 1.0;
     let r = daf_sim::measure(sigma, &[1.0, 2.0, 3.0], 400_000, 99);
-    // system.md §7: ~10 % of clean ranges fail at δ = σ, 1.2 % at 2σ, 0.07 % at 3σ.
+    // docs/system.md §7: ~10 % of clean ranges fail at δ = σ, 1.2 % at 2σ, 0.07 % at 3σ.
     assert!((r[0].clean_lost - 0.10).abs() < 0.015, "δ=σ: {}", r[0].clean_lost);
     assert!((r[1].clean_lost - 0.012).abs() < 0.003, "δ=2σ: {}", r[1].clean_lost);
     assert!(r[2].clean_lost > 0.0002 && r[2].clean_lost < 0.0014, "δ=3σ: {}", r[2].clean_lost);

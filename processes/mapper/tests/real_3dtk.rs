@@ -1,5 +1,5 @@
-//! The mapping core on real tilting-LMS scans (shared/data/3dtk-tilting-lms,
-//! data/README.md): floor plane at the reference height, DAF rejections at
+//! The mapping core on real tilting-LMS scans (tests/data/3dtk-tilting-lms,
+//! tests/data/README.md): floor plane at the reference height, DAF rejections at
 //! depth edges, the room's elevation grid exported.
 
 use std::path::PathBuf;
@@ -9,7 +9,7 @@ use tilt3d_mapper::datasets::tdtk;
 use tilt3d_mapper::{BeamDecision, Mapper, ScanReport, read_map_export};
 
 fn data(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/3dtk-tilting-lms").join(name)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/3dtk-tilting-lms").join(name)
 }
 
 /// The scanner sits on the tilt axis (d₁ = d₂ = 0) and heights are measured
@@ -92,7 +92,7 @@ fn check_scan(name: &str, reference_cm: f64) {
     // The pipeline (cm-rounded ranges → DAF → Eq. 1–2) reproduces the floor of
     // 3DTK's own xyz points.
     assert!((h - raw_h).abs() * 100.0 <= 1.0, "{name}: {} vs 3DTK's points {}", h * 100.0, raw_h * 100.0);
-    // data/README.md: −40.74 / −41.29 cm (rms 2.1 / 1.7) — issue 4: within
+    // tests/data/README.md: −40.74 / −41.29 cm (rms 2.1 / 1.7) — issue 4: within
     // 1 cm, rms ≤ 2.5 cm. The candidates below the axis hold a second
     // level ~7 cm under the floor in scan000 (−0.50 vs −0.43 m peaks of
     // its height histogram): the ±4 cm band keeps it out of the fit.
@@ -203,7 +203,7 @@ fn scan001_floor_plane_daf_and_export() {
 
 #[test]
 fn loader_points_match_the_3d_file() {
-    // The derived ranges reproduce the points of scan000.3d (data/README.md:
+    // The derived ranges reproduce the points of scan000.3d (tests/data/README.md:
     // exact to < 0.01 cm) through our frame conversion.
     let scan = tdtk::load(&data("scan000_ranges_cm.txt")).unwrap();
     let text = std::fs::read_to_string(data("scan000.3d")).unwrap();

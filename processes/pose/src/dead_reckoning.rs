@@ -1,4 +1,4 @@
-//! Dead reckoning (system.md §4): position from wheel odometry along the
+//! Dead reckoning (docs/system.md §4): position from wheel odometry along the
 //! heading θ of the gyro and the pitch α of the tilt sensor; roll φ is passed
 //! through as measured (the mapper turns it into φ′ with Eq. 7 and builds
 //! T_w of Eq. 6).

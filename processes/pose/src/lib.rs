@@ -1,5 +1,5 @@
 //! The pose process's library: dead reckoning of the robot's pose from the
-//! base's wheel odometry, gyro heading and tilt sensor (system.md §4,
+//! base's wheel odometry, gyro heading and tilt sensor (docs/system.md §4,
 //! Eq. 6–7 inputs), the base's serial protocol and its serial backend.
 //!
 //! - [`protocol`]: the base's 100 Hz sample stream.

@@ -1,5 +1,5 @@
 //! Serial protocol of the robot base: wheel odometry, fibre-optic gyro and
-//! tilt sensor, streamed by the base at 100 Hz (system.md §4: pose from dead
+//! tilt sensor, streamed by the base at 100 Hz (docs/system.md §4: pose from dead
 //! reckoning).
 //!
 //! Framing is `tilt3d_turntable::serial_line`: `$<body>*<CRC-16 hex>\n`,

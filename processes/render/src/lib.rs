@@ -1,4 +1,4 @@
-//! tilt3d-render: a map export (interfaces.md "Map export") as a PNG a
+//! tilt3d-render: a map export (docs/interfaces.md "Map export") as a PNG a
 //! person can read.
 //!
 //! The picture: the elevation as a colour map (viridis-like, legend in cm),

@@ -1,4 +1,4 @@
-//! A 2-D CARMEN log (data/README.md "carmen-lms") through the mapper.
+//! A 2-D CARMEN log (tests/data/README.md "carmen-lms") through the mapper.
 //!
 //! **Format.** `FLASER n r1..rn x y theta odom_x odom_y odom_theta
 //! [ipc_ts host logger_ts]`, ranges in metres, (x, y, theta) the laser's
@@ -20,7 +20,7 @@
 //! **What makes an obstacle (decided here).** A 2-D log never sees the
 //! floor, so an elevation map of it needs an assumption about the cells
 //! no beam hit. The replay takes the original's blind-area policy
-//! (`smoothing.blind_area = "zero"`, system.md §6.4): unobserved cells are
+//! (`smoothing.blind_area = "zero"`, docs/system.md §6.4): unobserved cells are
 //! the ground plane, height 0, so a wall cell at h next to them has an
 //! Eq. 13 gradient of h and Eq. 14 makes it an obstacle (h > the 4 cm
 //! threshold for any real scanner mount). Two more settings follow:
@@ -36,14 +36,14 @@
 //!   mapping core. Without this step the map would know the walls only.
 //!
 //! **Time base and DAF neighbours.** The log's timestamps are truncated
-//! (data/README.md) and its scans are key frames ~0.5 m and ~40° apart:
+//! (tests/data/README.md) and its scans are key frames ~0.5 m and ~40° apart:
 //! beam j of the next scan does not look at the surface beam j saw, so the
 //! scans are no Eq. 10 neighbours of each other: scan k is fed with
 //! seq = 2k (a sequence gap, the mapper's documented rule) and the DAF
 //! judges each beam by its in-scan neighbours j ± 1. Scan k is stamped
 //! `T0_NS + k · scan_period_s`; the pose speed (Eq. 11's v_robot) is the
 //! distance to the previous scan's pose over that period, and forgetting
-//! (system.md §9) runs on the same clock.
+//! (docs/system.md §9) runs on the same clock.
 
 use std::io::{BufRead, BufReader};
 

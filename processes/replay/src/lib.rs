@@ -11,7 +11,7 @@
 //!   turntable states), re-run deterministically and compared with the
 //!   map tiles the live mapper published.
 //!
-//! Both write into one output directory (interfaces.md):
+//! Both write into one output directory (docs/interfaces.md):
 //! - the map export `elevation.npy`, `obstacle.npy`, `meta.json` (world
 //!   frame: x forward, y left, z up; 3DTK's left-handed frame is converted);
 //! - the beam decisions `beams_seq.npy`, `beams_range_cm.npy`,

@@ -13,7 +13,7 @@
 //!    ([`tilt3d_mapper::state_gate`]; the live mapper queues what it
 //!    receives in the same gate, and counts the rare sample that arrives too
 //!    late for it in mapper_stats.json).
-//! 2. **Clock**: obstacle forgetting (system.md §9) runs on the scans'
+//! 2. **Clock**: obstacle forgetting (docs/system.md §9) runs on the scans'
 //!    stamps inside the mapping core, never on the wall clock.
 //! 3. **Load**: what overload changed is recorded and re-applied: a scan the
 //!    live mapper shed (or skipped after a restart) has no tile, so a

@@ -1,4 +1,4 @@
-//! A 3DTK nodding-LMS sweep through the mapper (data/README.md
+//! A 3DTK nodding-LMS sweep through the mapper (tests/data/README.md
 //! "3dtk-tilting-lms", loader [`tilt3d_mapper::datasets::tdtk`]).
 //!
 //! `PATH/scanNNN` names the files `scanNNN_ranges_cm.txt` (one tilt slice

@@ -10,7 +10,7 @@ use tilt3d_replay::carmen::{self, CarmenOptions};
 use tilt3d_replay::tdtk::{self, TdtkOptions};
 
 fn data(rel: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data").join(rel)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/data").join(rel)
 }
 
 fn tdtk_err(base: &Path, out: &Path) -> String {

@@ -1,4 +1,4 @@
-//! The 3DTK nodding-LMS scans (shared/data/3dtk-tilting-lms, data/README.md)
+//! The 3DTK nodding-LMS scans (tests/data/3dtk-tilting-lms, tests/data/README.md)
 //! replayed into map exports: the floor cells at the reference height, both
 //! scans' floors on one surface in the world frame, and the outputs
 //! (beam files, PNG, PLY) consistent with each other and with 3DTK's
@@ -14,7 +14,7 @@ use tilt3d_replay::tdtk::{self, TdtkOptions};
 use tilt3d_replay::{PLY_FILE, PNG_FILE, ReplaySummary, ply};
 
 fn data(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/3dtk-tilting-lms").join(name)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/3dtk-tilting-lms").join(name)
 }
 
 fn replay(name: &str, out: &Path) -> (ReplaySummary, MapExport, dataset::TdtkPose) {
@@ -73,7 +73,7 @@ fn floors_at_the_reference_height_and_one_floor_in_the_world() {
         assert_eq!(s.scans, 226);
         let world = pose.to_tilt3d();
 
-        // 1. The reference height (data/README.md, scanner frame): the
+        // 1. The reference height (tests/data/README.md, scanner frame): the
         //    replay's accepted world points taken back into the scanner
         //    frame by the inverse .frames pose, fitted as the mapper's test
         //    fits them.

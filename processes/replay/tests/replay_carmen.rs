@@ -1,4 +1,4 @@
-//! The csail CARMEN log (shared/data/carmen-lms, data/README.md) replayed
+//! The csail CARMEN log (tests/data/carmen-lms, tests/data/README.md) replayed
 //! as a 2-D scan plane: the building's walls come out as obstacle lines.
 
 use std::path::PathBuf;
@@ -9,7 +9,7 @@ use tilt3d_mapper::{BeamLog, read_map_export};
 use tilt3d_replay::carmen::{self, CarmenOptions};
 
 fn csail() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/carmen-lms/csail-corrected.log.gz")
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/carmen-lms/csail-corrected.log.gz")
 }
 
 /// Sizes of the 8-connected components of `mask` (rows × cols), with the

@@ -4,7 +4,7 @@
 //! (CLOCK_MONOTONIC), re-exported so the driver, the virtual device and the
 //! tests stamp with the same function.
 //!
-//! Timestamp model (system.md §1, lms2xx-protocol.md §4.4): the host stamps
+//! Timestamp model (docs/system.md §1, docs/lms2xx-protocol.md §4.4): the host stamps
 //! the arrival of a telegram's last byte. The telegram left the scanner at
 //! the line rate (8N1 = 10 bits per byte), and its first byte went out
 //! `response_latency` after the last beam was measured, so

@@ -1,4 +1,4 @@
-//! The LMS 2xx telegram layer (lms2xx-protocol.md §1–§4), without I/O.
+//! The LMS 2xx telegram layer (docs/lms2xx-protocol.md §1–§4), without I/O.
 //!
 //! - [`crc16`]: the SICK CRC-16 (§1.2).
 //! - [`Request`]: every host→LMS telegram the driver sends, encoded by
@@ -81,7 +81,7 @@ pub mod mode {
 /// Sub-mode of 0x30 asking for all values of one scan (§3.2).
 pub const SCAN_ALL_VALUES: u8 = 0x01;
 
-/// The SICK CRC-16 (lms2xx-protocol.md §1.2): generator 0x8005, init 0,
+/// The SICK CRC-16 (docs/lms2xx-protocol.md §1.2): generator 0x8005, init 0,
 /// one shift per byte, the previous byte XORed into the high half. It covers
 /// every byte from STX up to the byte before the CRC; it is sent low byte first.
 pub fn crc16(bytes: &[u8]) -> u16 {
@@ -169,7 +169,7 @@ pub struct ScanGeometry {
 }
 
 impl ScanGeometry {
-    /// The system's variant (system.md §1): 180° at 0.5°, 361 beams.
+    /// The system's variant (docs/system.md §1): 180° at 0.5°, 361 beams.
     pub const DEFAULT: ScanGeometry = ScanGeometry { field_of_view_deg: 180, resolution_cdeg: 50 };
 
     pub fn new(field_of_view_deg: u16, resolution_cdeg: u16) -> Option<Self> {
@@ -213,7 +213,7 @@ impl ScanGeometry {
         (100 / self.resolution_cdeg) as u8
     }
 
-    /// λ of beam 0 in 1/100° (system.md §1: −90° for 180°; the 100° field
+    /// λ of beam 0 in 1/100° (docs/system.md §1: −90° for 180°; the 100° field
     /// covers 40°..140° of the 180° frame, §3.5, so −50°).
     pub const fn start_angle_cdeg(self) -> i16 {
         -(self.field_of_view_deg as i16) * 50
@@ -1145,7 +1145,7 @@ mod tests {
 
     #[test]
     fn crc_of_the_manual_status_request() {
-        // lms2xx-protocol.md §1.2 example 1: 02 00 01 00 31 → CRC 0x1215.
+        // docs/lms2xx-protocol.md §1.2 example 1: 02 00 01 00 31 → CRC 0x1215.
         assert_eq!(crc16(&hex("02 00 01 00 31")), 0x1215);
     }
 

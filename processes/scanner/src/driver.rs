@@ -1,4 +1,4 @@
-//! The LMS291 serial driver (system.md §1, lms2xx-protocol.md §2, §5).
+//! The LMS291 serial driver (docs/system.md §1, docs/lms2xx-protocol.md §2, §5).
 //!
 //! [`Lms291Driver::next_scan`] does one step of the acquisition state
 //! machine and returns; [`Lms291Driver::run`] loops it until a stop flag is
@@ -14,7 +14,7 @@
 //!   and, only if the unit differs, installation mode + read-modify-write of
 //!   the block with `77` + `20 25` (the EEPROM has limited write cycles);
 //!   finally `20 24` if continuous mode is configured.
-//! - **Query cycle** (system.md §1): every `cycle_ms` (40 ms) `30 01` → B0.
+//! - **Query cycle** (docs/system.md §1): every `cycle_ms` (40 ms) `30 01` → B0.
 //! - **Requests** (§2 recommendation): flush input, send the frame, wait
 //!   `ack_timeout_ms` for 0x06 (NAK or silence → resend, `retries` tries),
 //!   then the reply with a per-command timeout; unrelated telegrams are
@@ -909,7 +909,7 @@ impl Lms291Driver {
 }
 
 /// The query cycle of `cfg` against scans of `g`, which complete every
-/// `interlace` mirror revolutions (lms2xx-protocol.md §4.4) and reach the
+/// `interlace` mirror revolutions (docs/lms2xx-protocol.md §4.4) and reach the
 /// host after the response latency and their transfer at `baud`.
 fn query_schedule(cfg: &ScannerConfig, g: ScanGeometry, baud: Baud) -> QuerySchedule {
     let b0_bytes = 2 * g.value_count() + 9;

@@ -1,4 +1,4 @@
-//! The SICK LMS291 on the robot (system.md §1, lms2xx-protocol.md).
+//! The SICK LMS291 on the robot (docs/system.md §1, docs/lms2xx-protocol.md).
 //!
 //! - [`codec`]: telegrams, CRC, requests and replies, no I/O.
 //! - [`stream`]: the streaming decoder (chunks → telegrams / ACK / NAK / rejections).

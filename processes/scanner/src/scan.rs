@@ -1,12 +1,12 @@
 //! A decoded B0 → [`ScanPacket`] (everything but `seq` and the stamps, which
 //! come from the driver and the timestamp model in [`crate::clock`]).
 //!
-//! Value mapping (lms2xx-protocol.md §4.2, shared-types `NO_ECHO_*`): the
+//! Value mapping (docs/lms2xx-protocol.md §4.2, shared-types `NO_ECHO_*`): the
 //! low `distance_bits` of each value are the distance; a distance field in
 //! `mask − 8 ..= mask` is a scanner code and becomes
 //! `NO_ECHO_MIN + (code − (mask − 8))`; in mode 0x00 a set dazzle bit (15)
 //! makes the beam [`NO_ECHO_DAZZLE`]. Values ≥ 8192 are "not a range" in
-//! the system (system.md §1, §6.3), so a real distance that large (only
+//! the system (docs/system.md §1, §6.3), so a real distance that large (only
 //! possible in the 14/15/16-bit mm modes) is reported as out of range and
 //! counted as clamped instead of being mistaken for a code.
 

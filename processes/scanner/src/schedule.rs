@@ -2,8 +2,8 @@
 //! the mirror.
 //!
 //! The LMS291 answers a request with the scan that completes next after it
-//! (lms2xx-protocol.md §4.4), and scans complete on a grid of `interlace`
-//! mirror revolutions: 26.67 ms at 0.5° (system.md §1). The host cycle of
+//! (docs/lms2xx-protocol.md §4.4), and scans complete on a grid of `interlace`
+//! mirror revolutions: 26.67 ms at 0.5° (docs/system.md §1). The host cycle of
 //! 40 ms is not a multiple of that grid, so successive requests meet the
 //! mirror at different phases and wait different times for their scan. A
 //! request that lands just after a completion waits a whole grid period, and
@@ -228,7 +228,7 @@ mod tests {
 
     const CYCLE: u64 = 40_000_000;
     const GRID: u64 = 2 * LMS_REVOLUTION_NS;
-    /// 732 bytes at 500 kbaud (system.md §1).
+    /// 732 bytes at 500 kbaud (docs/system.md §1).
     const TRANSFER: u64 = 14_640_000;
 
     /// The virtual device's rule: the reply is the next completion after the

@@ -1,7 +1,7 @@
 //! Streaming telegram decoder: bytes in arbitrary chunks → telegrams, lone
 //! ACK/NAK bytes and counted rejections, in a fixed buffer.
 //!
-//! Resynchronisation rule (lms2xx-protocol.md §1.1, §6.1 of system.md): a
+//! Resynchronisation rule (docs/lms2xx-protocol.md §1.1, §6.1 of docs/system.md): a
 //! candidate that fails (address of the wrong direction, LEN out of range,
 //! CRC mismatch, or cut short by the caller's inter-byte timeout) is a false
 //! STX. Only that one byte is dropped; the search for the next STX restarts

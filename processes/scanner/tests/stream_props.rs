@@ -1,4 +1,4 @@
-//! Properties of the streaming decoder (lms2xx-protocol.md §1.1 resync rule).
+//! Properties of the streaming decoder (docs/lms2xx-protocol.md §1.1 resync rule).
 //!
 //! 1. Ground truth: valid telegrams with ACK bytes, garbage and faulted
 //!    telegrams between them, fed in random chunks → every intact telegram

@@ -1,5 +1,5 @@
-//! Every vector of `shared/docs/lms2xx-vectors.txt` and the real B0 telegram
-//! `shared/data/lms-telegrams/dtu_usick_sim361.hex`, read in place.
+//! Every vector of `tests/data/lms-telegrams/lms2xx-vectors.txt` and the real B0 telegram
+//! `tests/data/lms-telegrams/dtu_usick_sim361.hex`, read in place.
 
 use std::path::PathBuf;
 
@@ -10,9 +10,9 @@ use tilt3d_scanner::codec::{
 use tilt3d_scanner::scan::{ScanFormat, fill_scan_packet};
 use tilt3d_shared_types::{NO_ECHO_DAZZLE, NO_ECHO_INVALID, NO_ECHO_OUT_OF_RANGE, RangeUnit, ScanPacket};
 
-fn shared(rel: &str) -> PathBuf {
-    // The workspace root is two levels up; shared/ is its sibling.
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared").join(rel)
+fn test_data(rel: &str) -> PathBuf {
+    // The workspace root is two levels up; the vendored data is in tests/data.
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/data").join(rel)
 }
 
 fn hex(s: &str) -> Vec<u8> {
@@ -21,7 +21,7 @@ fn hex(s: &str) -> Vec<u8> {
 
 /// (bytes, meaning) of each vector line.
 fn vectors() -> Vec<(Vec<u8>, String)> {
-    let path = shared("docs/lms2xx-vectors.txt");
+    let path = test_data("lms-telegrams/lms2xx-vectors.txt");
     let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     text.lines()
         .filter(|l| !l.trim_start().starts_with('#') && !l.trim().is_empty())
@@ -59,7 +59,7 @@ fn expected_request(bytes: &[u8]) -> Option<Request<'static>> {
 #[test]
 fn every_vector_has_a_valid_crc_and_decodes_to_its_meaning() {
     let vs = vectors();
-    assert_eq!(vs.len(), 24, "the file lists 24 vectors (lms2xx-protocol.md §1.2)");
+    assert_eq!(vs.len(), 24, "the file lists 24 vectors (docs/lms2xx-protocol.md §1.2)");
     let mut requests = 0;
     let mut replies = 0;
     for (bytes, meaning) in &vs {
@@ -120,7 +120,7 @@ fn check_reply(r: &Reply<'_>, bytes: &[u8], meaning: &str) {
 
 #[test]
 fn real_dtu_telegram_decodes_to_the_readme_figures() {
-    let path = shared("data/lms-telegrams/dtu_usick_sim361.hex");
+    let path = test_data("lms-telegrams/dtu_usick_sim361.hex");
     let bytes = hex(&std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display())));
     // README: 732 bytes, STX 02, address 80, LEN 0x02D6, count word 0x4169, status 0x10, CRC 0x4764.
     assert_eq!(bytes.len(), 732);
@@ -149,7 +149,7 @@ fn real_dtu_telegram_decodes_to_the_readme_figures() {
 
 #[test]
 fn every_peer_host_telegram_is_a_valid_request() {
-    let path = shared("data/lms-telegrams/peer_host_telegrams.txt");
+    let path = test_data("lms-telegrams/peer_host_telegrams.txt");
     let text = std::fs::read_to_string(&path).unwrap();
     let mut n = 0;
     for line in text.lines().filter(|l| !l.starts_with('#') && !l.trim().is_empty()) {

@@ -3,7 +3,7 @@
 //!
 //! [`BaseSensorModel`] turns the simulator's true motion
 //! ([`BaseTruthSample`]) into what the base's sensors report, with the
-//! scenario's `[robot.noise]` (interfaces.md), seeded and deterministic:
+//! scenario's `[robot.noise]` (docs/interfaces.md), seeded and deterministic:
 //!
 //! - odometry: the true distance since power-up × (1 + `odometry_scale`) — a
 //!   systematic scale error, as a wrong wheel diameter gives;

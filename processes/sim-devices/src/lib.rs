@@ -6,7 +6,7 @@
 //! below; tests plug in fixed patterns. Robot processes never depend on
 //! this crate.
 //!
-//! - [`lms291`]: the SICK LMS291 (lms2xx-protocol.md).
+//! - [`lms291`]: the SICK LMS291 (docs/lms2xx-protocol.md).
 //! - [`stepper`]: the pan/tilt turntable's pulse-output motion controller.
 //! - [`base`]: the robot base's wheel odometry, gyro and tilt sensor.
 //! - [`host_line`]: the serial line as a real host has it: receive buffer,

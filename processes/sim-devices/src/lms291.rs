@@ -1,4 +1,4 @@
-//! Virtual SICK LMS291 on a pseudo-terminal (lms2xx-protocol.md).
+//! Virtual SICK LMS291 on a pseudo-terminal (docs/lms2xx-protocol.md).
 //!
 //! [`VirtualLms291::start`] opens a pty pair, symlinks the slave at the
 //! path the user gave and runs the device on its own thread. It behaves as
@@ -57,7 +57,7 @@ use tilt3d_shared_types::LMS_REVOLUTION_NS;
 use crate::host_line::{HostLine, HostLineConfig};
 use crate::{Echo, RangeSource, ScanTiming};
 
-/// Type string of BA / 90: 20 characters and a space (lms2xx-protocol.md §3.4:
+/// Type string of BA / 90: 20 characters and a space (docs/lms2xx-protocol.md §3.4:
 /// sicktoolbox looks for `LMS291;S05`, RL expects 21 data bytes).
 pub const DEFAULT_TYPE_STRING: [u8; 21] = *b"LMS291;S05;X01.27    ";
 /// B1 p[1..7].
@@ -100,7 +100,7 @@ impl Default for ScanEncoding {
     }
 }
 
-/// The 16-bit value the LMS sends for one beam (lms2xx-protocol.md §4.2):
+/// The 16-bit value the LMS sends for one beam (docs/lms2xx-protocol.md §4.2):
 /// millimetres converted to the unit and rounded; beyond the largest valid
 /// reading (`mask − 9`: 8182 in 13-bit modes, RL) the ">max" code
 /// `mask − 8`; the special codes for the [`Echo`] outcomes; a non-finite

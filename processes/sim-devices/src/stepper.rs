@@ -7,7 +7,7 @@
 //!
 //! - each tick's pulses are emitted evenly over its duration, after the
 //!   ticks already queued (at most `QUEUE_MAX_US` of motion);
-//! - one pulse turns the motor side 0.001° (system.md §2);
+//! - one pulse turns the motor side 0.001° (docs/system.md §2);
 //! - the table follows the motor through a gear play of 0.01° (the design's
 //!   repeatability): after a reversal the motor crosses the play while the
 //!   table stands still, then the table trails half the play behind;

@@ -1,4 +1,4 @@
-//! Experiment 1's trade-off in the simulated world (system.md §7, §11.1):
+//! Experiment 1's trade-off in the simulated world (docs/system.md §7, §11.1):
 //! the bundled `mixed-pixel-edge` scene run offline through the real codec
 //! and mapper, for each beam jitter (the simulator's `beam_jitter_deg`) and
 //! each δ, scored against ground truth. It shows which pairs of "mixed pixels

@@ -1,4 +1,4 @@
-//! The frame chain of system.md §4, as the simulator's ground truth: scanner
+//! The frame chain of docs/system.md §4, as the simulator's ground truth: scanner
 //! plane → robot frame (Eq. 2) → world (Eq. 6–7).
 //!
 //! This is deliberately the simulator's own product of the matrices, not the
@@ -91,7 +91,7 @@ mod tests {
 
     #[test]
     fn eq2_level_scanner_y_is_rho_sin_lambda() {
-        // system.md §4 check: at γ_h = γ_p = 0, y_r = ρ sin λ.
+        // docs/system.md §4 check: at γ_h = γ_p = 0, y_r = ρ sin λ.
         let t = scanner_to_robot(&mount(), 0.0, 0.0);
         let p = t * Point3::from(beam_direction_scanner(30.0) * 2.0);
         assert!(close(p.y, 2.0 * 30f64.to_radians().sin(), 1e-12), "{p}");

@@ -1,9 +1,9 @@
 //! tilt3d-sim: simulated worlds for the tilt3d robot.
 //!
-//! - [`scenario`]: the scenario file (interfaces.md), strict parsing and
+//! - [`scenario`]: the scenario file (docs/interfaces.md), strict parsing and
 //!   validation, the bundled example scenarios;
 //! - [`world`]: ground, boxes, cylinders, walls, pedestrians and exact ray casting;
-//! - [`frames`]: the frame chain of system.md §4 (Eq. 1, 2, 6, 7) as ground truth;
+//! - [`frames`]: the frame chain of docs/system.md §4 (Eq. 1, 2, 6, 7) as ground truth;
 //! - [`motion`]: the true base motion ([`tilt3d_sim_devices::BaseTruth`]) and an
 //!   ideal turntable profile ([`tilt3d_sim_devices::TurntableTruth`]);
 //! - [`sensor`]: the LMS291 error model ([`tilt3d_sim_devices::RangeSource`])

@@ -11,7 +11,7 @@ use tilt3d_sim::offline::{OfflineOptions, run_offline};
 use tilt3d_sim::scenario::{BUNDLED, DEFAULT_SCENARIO};
 use tilt3d_sim_devices::host_line::{HostLineConfig, UsbSerialAdapter};
 
-/// Simulated worlds for tilt3d. SCENARIO is a scenario file (interfaces.md)
+/// Simulated worlds for tilt3d. SCENARIO is a scenario file (docs/interfaces.md)
 /// or the name of a bundled one: obstacle-course (default), mixed-pixel-edge,
 /// rotating-table, wall-corner.
 #[derive(Debug, Parser)]

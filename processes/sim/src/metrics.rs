@@ -28,7 +28,7 @@ use crate::scenario::Scenario;
 use crate::sensor::TruthLabel;
 use crate::world::{SurfaceKind, World};
 
-/// Objects at least this tall must be marked (system.md §9, §11.4).
+/// Objects at least this tall must be marked (docs/system.md §9, §11.4).
 pub const REQUIRED_OBSTACLE_HEIGHT_M: f64 = 0.05;
 /// Distance from any object or pedestrian path beyond which a cell is open
 /// floor: the reach of the median (1 cell), the Gaussian (R = 2) and the

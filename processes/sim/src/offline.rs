@@ -1,7 +1,7 @@
 //! The offline run: the whole robot in simulated time, as fast as the CPU
 //! allows, through the same code the robot runs.
 //!
-//! Per 40 ms query cycle (system.md §1): the scan that completes after the
+//! Per 40 ms query cycle (docs/system.md §1): the scan that completes after the
 //! request is measured beam by beam at each beam's own time
 //! ([`SimScanner`]), encoded into the B0 telegram the LMS291 would send,
 //! possibly corrupted on the wire (`crc_error_rate`), fed through the
@@ -42,7 +42,7 @@ use crate::scenario::Scenario;
 use crate::sensor::SimScanner;
 use crate::world::World;
 
-/// Baud rate of the simulated link (system.md §1: the 25 Hz cycle needs 500 k).
+/// Baud rate of the simulated link (docs/system.md §1: the 25 Hz cycle needs 500 k).
 pub const LINK_BAUD: u32 = 500_000;
 /// Rate of the base's sensor samples, Hz (tilt3d-pose protocol: 100 Hz).
 pub const BASE_RATE_HZ: u64 = 100;

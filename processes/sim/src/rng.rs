@@ -12,7 +12,7 @@ use rand_chacha::ChaCha8Rng;
 pub enum Purpose {
     /// Scan-to-scan jitter of each beam's direction.
     BeamJitter = 1,
-    /// Gaussian range noise (σ_static table, system.md §1).
+    /// Gaussian range noise (σ_static table, docs/system.md §1).
     RangeNoise = 2,
     /// Which beams pulse noise replaces, and with what.
     PulseNoise = 3,

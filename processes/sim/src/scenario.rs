@@ -1,4 +1,4 @@
-//! Scenario files (interfaces.md "Scenario file"): a simulated world, robot
+//! Scenario files (docs/interfaces.md "Scenario file"): a simulated world, robot
 //! and run, strictly parsed and validated.
 //!
 //! The format is a contract written by users and by independent harnesses,
@@ -14,7 +14,7 @@
 //! - semantic errors name the dotted key (`turntable[1].pitch_deg`) and, when
 //!   the key is written in the file, its line.
 //!
-//! **Project extensions** (interfaces.md allows new optional keys; the
+//! **Project extensions** (docs/interfaces.md allows new optional keys; the
 //! contract itself is fixed). Both are optional; a file written to the
 //! contract alone parses and runs as before:
 //! - `reflectivity` (0..1) on `[[cylinder]]`, `[[wall]]` and
@@ -116,7 +116,7 @@ pub struct RobotNoise {
     pub tilt_sigma_deg: f64,
 }
 
-/// `[scanner]`: the LMS291 and its error model (system.md §1).
+/// `[scanner]`: the LMS291 and its error model (docs/system.md §1).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ScannerSpec {
@@ -136,7 +136,7 @@ pub struct ScannerSpec {
     /// plane, degrees, drawn per beam and scan. A perfectly repeatable beam
     /// never moves relative to a static edge, so a static scene would show
     /// mixed pixels only by the luck of where its edges fall between beams;
-    /// the jitter is what makes the 0.19° band of system.md §1 populate in a
+    /// the jitter is what makes the 0.19° band of docs/system.md §1 populate in a
     /// stationary experiment (§11.1), as it must for the original's DAF to
     /// have removed mixed pixels there by comparing successive scans. The
     /// default 0.1° is about half the angular uncertainty the design's own
@@ -161,7 +161,7 @@ impl Default for ScannerSpec {
 
 impl ScannerSpec {
     /// Field of view of the LMS291 variant this resolution needs: 0.25° only
-    /// exists with the 100° field (lms2xx-protocol.md §3.5).
+    /// exists with the 100° field (docs/lms2xx-protocol.md §3.5).
     pub fn field_of_view_deg(&self) -> u16 {
         if self.resolution_deg == 0.25 { 100 } else { 180 }
     }
@@ -256,7 +256,7 @@ pub const DEFAULT_SCENARIO: &str = "obstacle-course";
 pub const MAX_SLOPE_DEG: f64 = 30.0;
 /// Fastest base the model accepts, m/s.
 pub const MAX_ROBOT_SPEED_MPS: f64 = 2.0;
-/// The LMS291's longest range (system.md §1).
+/// The LMS291's longest range (docs/system.md §1).
 pub const LMS_MAX_RANGE_M: f64 = 80.0;
 
 impl Scenario {
@@ -312,7 +312,7 @@ impl Scenario {
         })
     }
 
-    /// The hardware limits the program is checked against (system.md §2).
+    /// The hardware limits the program is checked against (docs/system.md §2).
     pub fn turntable_limits(&self) -> TurntableLimits {
         TurntableLimits::default()
     }
@@ -327,7 +327,7 @@ impl Scenario {
         }
     }
 
-    /// Speeds above the hardware maxima, which are clamped (interfaces.md),
+    /// Speeds above the hardware maxima, which are clamped (docs/interfaces.md),
     /// one "  key: reason" line each.
     pub fn clamp_notes(&self) -> Vec<String> {
         let limits = self.turntable_limits();
@@ -657,17 +657,6 @@ mod tests {
         for (name, text) in BUNDLED {
             let s = Scenario::from_toml_str(text, name).unwrap_or_else(|e| panic!("{name}: {e}"));
             assert_eq!(s.name, *name);
-        }
-    }
-
-    #[test]
-    fn bundled_copies_match_the_shared_examples() {
-        let shared = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/scenarios");
-        for (name, text) in BUNDLED {
-            let p = shared.join(format!("{name}.toml"));
-            if let Ok(original) = std::fs::read_to_string(&p) {
-                assert_eq!(&original, text, "{name} differs from {}", p.display());
-            }
         }
     }
 

@@ -1,5 +1,5 @@
-//! The LMS291 error model (system.md §1, §6) on top of the exact ray cast,
-//! and the ground truth of every beam (interfaces.md `truth_*.npy`).
+//! The LMS291 error model (docs/system.md §1, §6) on top of the exact ray cast,
+//! and the ground truth of every beam (docs/interfaces.md `truth_*.npy`).
 //!
 //! Per beam, at the beam's own time (interlace model, `ScanPacket::beam_stamp_ns`):
 //! 1. the scanner pose from the frame chain (Eq. 2, 6–7) with the true base
@@ -39,11 +39,11 @@ use crate::scenario::ScannerSpec;
 use crate::world::{Hit, SurfaceId, VerticalCylinder, World};
 
 /// Width of the laser spot in the scan plane, degrees: the band in which
-/// mixed pixels occur at each edge (system.md §1).
+/// mixed pixels occur at each edge (docs/system.md §1).
 pub const SPOT_WIDTH_DEG: f64 = 0.19;
 /// Incidence flatter than this (from the surface normal) returns no echo.
 pub const GRAZING_LIMIT_DEG: f64 = 88.0;
-/// Reach at 10 % reflectivity, metres (system.md §1: ~30 m).
+/// Reach at 10 % reflectivity, metres (docs/system.md §1: ~30 m).
 pub const REACH_AT_10_PERCENT_M: f64 = 30.0;
 /// Pulse-noise values are uniform in this interval, cm: ambient-light spikes
 /// land anywhere between the scanner and the mapped area's far edge.
@@ -52,18 +52,18 @@ pub const PULSE_MAX_CM: f64 = 1000.0;
 /// Bisection steps locating an edge inside half the spot (0.095° / 2⁷ < 0.001°).
 const EDGE_BISECTIONS: usize = 7;
 
-/// σ_static of the range table (system.md §1): the mapper's, so the truth
+/// σ_static of the range table (docs/system.md §1): the mapper's, so the truth
 /// labels and the DAF read the same table.
 pub use tilt3d_mapper::daf::sigma_static_cm;
 
 /// How far a surface of effective reflectivity `reflectivity` (0..1, already
 /// times cos incidence) still echoes: the return falls with ρ/r², so the reach
-/// grows with √ρ, anchored at ~30 m for 10 % (system.md §1).
+/// grows with √ρ, anchored at ~30 m for 10 % (docs/system.md §1).
 pub fn reach_m(reflectivity: f64) -> f64 {
     REACH_AT_10_PERCENT_M * (reflectivity.max(0.0) / 0.10).sqrt()
 }
 
-/// Ground-truth label of a beam (interfaces.md `truth_label.npy`).
+/// Ground-truth label of a beam (docs/interfaces.md `truth_label.npy`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u8)]
 pub enum TruthLabel {
@@ -80,7 +80,7 @@ pub struct DepthEdge {
     pub background_cm: f64,
 }
 
-/// The labelling rule of interfaces.md, exactly:
+/// The labelling rule of docs/interfaces.md, exactly:
 /// - no range reported → 3 (no echo);
 /// - an injected pulse → 2 only when it lies more than 3 σ_static from the
 ///   true range (else it is indistinguishable from a clean beam: 0);

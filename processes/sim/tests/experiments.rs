@@ -1,9 +1,9 @@
-//! The experiments of system.md §11, reproduced offline with the bundled
+//! The experiments of docs/system.md §11, reproduced offline with the bundled
 //! scenarios, scored against the simulator's ground truth (metrics.json).
 //!
 //! About experiment 1's two numbers: with σ_static = 1 cm noise on cm-quantised
 //! ranges, δ = 1 cm (the design's value for a still scene) loses a few % of
-//! clean beams (system.md §7 expects up to ~10 % at δ = σ), and δ = 2 cm
+//! clean beams (docs/system.md §7 expects up to ~10 % at δ = σ), and δ = 2 cm
 //! keeps the loss well under 2 % but lets more mixed pixels through (a mixed
 //! pixel passes when the same beam of an adjacent scan happened to mix to a
 //! similar range). Both ends of that trade-off are checked.

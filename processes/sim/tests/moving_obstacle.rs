@@ -1,4 +1,4 @@
-//! A moving obstacle that left its cells stops occupying them (system.md §9,
+//! A moving obstacle that left its cells stops occupying them (docs/system.md §9,
 //! grid.rs "lowering needs free-space evidence"): a pedestrian walks through
 //! the area a stationary robot maps by nodding its table, and leaves it.
 

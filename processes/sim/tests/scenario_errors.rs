@@ -1,5 +1,5 @@
 //! A malformed scenario of each kind gives a clear error naming the bad key
-//! (or value) and its line (interfaces.md: typos must not pass silently).
+//! (or value) and its line (docs/interfaces.md: typos must not pass silently).
 
 use tilt3d_sim::{Scenario, ScenarioError};
 

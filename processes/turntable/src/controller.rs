@@ -44,7 +44,7 @@ pub trait MotionController: Send {
     }
 }
 
-/// The gear play between motor and table (system.md §2: repeatability
+/// The gear play between motor and table (docs/system.md §2: repeatability
 /// 0.01° "because of backlash"): the table stays put while the motor crosses
 /// the play after a reversal, then follows half the play behind the motor.
 /// Used to estimate the table angle from the pulse count.
@@ -370,7 +370,7 @@ impl<C: MotionController> TurntableController<C> {
             // homed 0°, 0°) and survive this process: they are the table's
             // angles, whatever this process planned before a restart or a
             // reconnect. The play's side is unknown: centred (±half the
-            // backlash, within the 0.01° repeatability of system.md §2).
+            // backlash, within the 0.01° repeatability of docs/system.md §2).
             self.planner.place(ack.pan_target, ack.pitch_target);
             self.pan_play = Backlash::new(play_pulses, ack.pan_count as f64);
             self.pitch_play = Backlash::new(play_pulses, ack.pitch_count as f64);

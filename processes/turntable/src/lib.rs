@@ -1,4 +1,4 @@
-//! The turntable controller (system.md §2): it owns the motion profile, the
+//! The turntable controller (docs/system.md §2): it owns the motion profile, the
 //! limits and the angle bookkeeping of the pan/tilt table.
 //!
 //! - [`motion`]: pure planning — per-axis speed/acceleration-limited

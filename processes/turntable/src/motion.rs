@@ -166,7 +166,7 @@ impl AxisProfile {
 }
 
 /// Runs a program: segments in order, each for its `duration_s`, then the
-/// last one for ever (interfaces.md `[[turntable]]`). Nod and sweep go back
+/// last one for ever (docs/interfaces.md `[[turntable]]`). Nod and sweep go back
 /// and forth between their limits, starting toward the nearer end.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ProgramRunner {
@@ -447,7 +447,7 @@ impl MotionPlanner {
     /// Advances the plan by `dt_ns` and returns the pulses that carry the
     /// controller's counters to the new planned angles. Per-tick pulses are
     /// capped at the axis maximum speed (a rounding remainder waits for the
-    /// next tick), so the pulse rate never exceeds system.md §2's maxima.
+    /// next tick), so the pulse rate never exceeds docs/system.md §2's maxima.
     pub fn advance(&mut self, dt_ns: u64) -> TickPulses {
         let dt_s = dt_ns as f64 * 1e-9;
         if let Mode::Program(runner) = &mut self.mode {

@@ -1,5 +1,5 @@
 //! Programs from a file: the `[[turntable]]` array of a scenario
-//! (interfaces.md) or of any TOML file, so that `tilt3d-turntable
+//! (docs/interfaces.md) or of any TOML file, so that `tilt3d-turntable
 //! --program scenario.toml` runs exactly the program the simulator runs.
 
 use std::path::Path;
@@ -53,7 +53,7 @@ mod tests {
     use super::*;
 
     fn scenarios() -> std::path::PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/scenarios")
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../sim/scenarios")
     }
 
     #[test]

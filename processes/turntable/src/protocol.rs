@@ -1,5 +1,5 @@
 //! Serial protocol of the turntable's pulse-output motion controller (the
-//! stand-in for the PCL-839 card and its stepper drivers, system.md §2).
+//! stand-in for the PCL-839 card and its stepper drivers, docs/system.md §2).
 //!
 //! Framing is [`crate::serial_line`]: `$<body>*<CRC-16 hex>\n`, printable
 //! ASCII, resynchronising at every `$`. Default link: 230 400 baud, 8N1 (an

@@ -1,7 +1,7 @@
 //! Wire types → Foxglove well-known schemas. Pure functions, no IPC, no
 //! sinks: everything here is unit-tested on known values.
 //!
-//! Frames (system.md §4): `world` (map frame, x/y on the floor, z up),
+//! Frames (docs/system.md §4): `world` (map frame, x/y on the floor, z up),
 //! `robot` (x forward, y left, z up on the wheel-contact plane), `pan` (the
 //! turntable's pan stage: robot frame raised by d₀ and turned by γ_h) and
 //! `scanner` (O₂: the scan plane is its x-y plane, λ = 0 along x). The three
@@ -238,7 +238,7 @@ pub fn table_transforms(
     let pan = Rotation3::from_axis_angle(&nalgebra::Vector3::z_axis(), state.pan_deg.to_radians());
     let robot_pan =
         RigidTransform { rotation: *pan.matrix(), translation: nalgebra::Vector3::new(0.0, 0.0, mount.d0_m) };
-    // Rot(y, −γ_p): a positive (upward) table pitch tips the scanner's x up (system.md §4).
+    // Rot(y, −γ_p): a positive (upward) table pitch tips the scanner's x up (docs/system.md §4).
     let pitch = Rotation3::from_axis_angle(&nalgebra::Vector3::y_axis(), -state.pitch_deg.to_radians());
     let pan_scanner = RigidTransform {
         rotation: *pitch.matrix(),
@@ -289,7 +289,7 @@ pub fn decision_colour(decision: u8) -> [u8; 4] {
 
 /// A point cloud in the `world` frame from (point, decision) pairs, coloured
 /// by [`decision_colour`]; the `decision` field keeps the code of
-/// `beams_decision.npy` (interfaces.md).
+/// `beams_decision.npy` (docs/interfaces.md).
 pub fn decision_cloud(
     points: impl IntoIterator<Item = ([f32; 3], u8)>,
     stamp_ns: u64,
@@ -367,7 +367,7 @@ mod tests {
         let ls = laser_scan(&s, &StampClock::IDENTITY).unwrap();
         assert_eq!(ls.frame_id, "scanner");
         assert_eq!(ls.ranges.len(), 401);
-        // −50° … +50° at 0.25° (lms2xx-protocol.md: 100° field, 401 values).
+        // −50° … +50° at 0.25° (docs/lms2xx-protocol.md: 100° field, 401 values).
         assert!((ls.start_angle - (-50f64).to_radians()).abs() < 1e-12);
         assert!((ls.end_angle - 50f64.to_radians()).abs() < 1e-12);
         // Equal spacing between start and end: beam 200 is straight ahead.

@@ -14,7 +14,7 @@
 //!
 //! Losses are counted, never silent: a gap in a stream's `seq` is messages
 //! that left the subscriber's queue before viz drained it (safe overflow,
-//! iceoryx2-notes.md §1.7).
+//! docs/iceoryx2-notes.md §1.7).
 
 use std::time::{Duration, Instant};
 

@@ -56,7 +56,7 @@ pub const CLOCK_METADATA_OFFSET_KEY: &str = "unix_minus_monotonic_ns";
 /// JSON schema of the `/tilt3d/map/flatness` messages.
 pub const FLATNESS_JSON_SCHEMA: &str = r#"{
   "title": "tilt3d.FlatnessVerdict",
-  "description": "Front-strip verdict of the mapper (system.md section 9, Eq. 13-14)",
+  "description": "Front-strip verdict of the mapper (docs/system.md section 9, Eq. 13-14)",
   "type": "object",
   "properties": {
     "seq": {"type": "integer"},

@@ -1,4 +1,4 @@
-//! Loaders for the real data sets in `shared/data` (data/README.md), shared
+//! Loaders for the real data sets in `tests/data` (tests/data/README.md), shared
 //! by tests and the replay tool.
 
 pub mod tdtk;

@@ -1,10 +1,10 @@
-//! 3DTK tilting-LMS scans (`shared/data/3dtk-tilting-lms/scanNNN_ranges_cm.txt`,
-//! data/README.md): one line per tilt slice, `tilt_deg` then 360 ranges in cm
+//! 3DTK tilting-LMS scans (`tests/data/3dtk-tilting-lms/scanNNN_ranges_cm.txt`,
+//! tests/data/README.md): one line per tilt slice, `tilt_deg` then 360 ranges in cm
 //! for beam angles a = 0.0°, 0.5°, …, 179.5°; the point is
 //! r·(cos a, sin a·sin t, sin a·cos t) in 3DTK's left-handed frame (x right,
 //! y up, z forward). 3276.7 cm is the scanner's "not valid" code.
 //!
-//! In tilt3d's frames (system.md §4, x forward, y left, z up) that point is
+//! In tilt3d's frames (docs/system.md §4, x forward, y left, z up) that point is
 //! (r sin a cos t, −r cos a, r sin a sin t): beam angle λ = a − 90° (a = 0
 //! looks right, λ = −90°), and the tilt t is the table pitch γ_p (positive
 //! up) of a scanner whose centre sits on the tilt axis (d₁ = d₂ = 0). The
@@ -361,7 +361,7 @@ pub struct FloorPlane {
     pub points: usize,
 }
 
-/// The floor of a tilting scan as data/README.md measures its reference
+/// The floor of a tilting scan as tests/data/README.md measures its reference
 /// figures ("plane fit of points at 1–6 m horizontal range"). `pts` in the
 /// scanner frame (x forward, y left, z up; the tilt axis at the origin).
 ///

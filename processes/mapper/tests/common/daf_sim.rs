@@ -1,4 +1,4 @@
-//! Monte Carlo of the DAF trade-off (system.md §7) through the real filter
+//! Monte Carlo of the DAF trade-off (docs/system.md §7) through the real filter
 //! (`daf::judge_beam`): per δ, the share of clean ranges lost, of mixed
 //! pixels and of pulse noise rejected.
 //!
@@ -11,7 +11,7 @@
 //!   (the same spot in scans i±1 is mixed too, with its own u); its in-scan
 //!   neighbours see the foreground and the background; a beam counts as a
 //!   mixed pixel only if it lies more than 3σ from both surfaces
-//!   (interfaces.md truth label 1);
+//!   (docs/interfaces.md truth label 1);
 //! - pulse noise: the beam's value replaced by a uniform range in
 //!   30..3000 cm, neighbours clean; counted only if > 3σ from the truth.
 #![allow(dead_code)]

@@ -23,7 +23,7 @@ struct Cli {
     #[arg(long)]
     config: Option<PathBuf>,
     /// Keep the per-beam decisions of up to this many scans and write them
-    /// next to the map export at exit (interfaces.md "Beam decisions"); 0 = off.
+    /// next to the map export at exit (docs/interfaces.md "Beam decisions"); 0 = off.
     #[arg(long, default_value_t = 0)]
     beam_log_scans: usize,
     /// Start with an empty map even if a checkpoint exists.

@@ -1,0 +1,110 @@
+//! The inputs tilt3d reads from outside, as fuzz targets: each function
+//! takes arbitrary bytes and must return (an error is fine) without a
+//! panic, an abort, a hang or an allocation the input size does not
+//! justify. `fuzz/fuzz_targets/*.rs` call them under libFuzzer (cargo fuzz,
+//! nightly); `tests/corpus.rs` replays every file of `fuzz/corpus/<target>/`
+//! and `fuzz/regressions/<target>/` through them on stable, in CI.
+
+use std::path::Path;
+
+/// A fuzz target: arbitrary bytes in, nothing out.
+pub type Target = fn(&[u8]);
+
+/// Every target, by the name of its corpus directory.
+pub const TARGETS: [(&str, Target); 8] = [
+    ("telegram_stream", telegram_stream),
+    ("checkpoint", checkpoint),
+    ("npy", npy),
+    ("map_export_meta", map_export_meta),
+    ("mcap", mcap),
+    ("carmen", carmen),
+    ("tdtk", tdtk),
+    ("toml_configs", toml_configs),
+];
+
+/// The scanner's receive path: the stream decoder over arbitrary bytes (in
+/// arbitrary chunks), and every telegram it frames through `Reply::decode`
+/// and `Request::decode`.
+pub fn telegram_stream(data: &[u8]) {
+    use tilt3d_scanner::codec::{Reply, Request};
+    use tilt3d_scanner::stream::{DecoderEvent, Direction, StreamDecoder};
+    let split = data.first().map_or(1, |&b| usize::from(b % 64) + 1);
+    for direction in [Direction::FromDevice, Direction::FromHost] {
+        let mut d = StreamDecoder::new(direction);
+        for chunk in data.chunks(split) {
+            let mut input = chunk;
+            while let Some(ev) = d.decode(&mut input) {
+                if let DecoderEvent::Telegram(t) = ev {
+                    let _ = Reply::decode(&t);
+                    let _ = Request::decode(&t);
+                }
+            }
+        }
+    }
+    if let Ok(t) = tilt3d_scanner::codec::parse_telegram(data) {
+        let _ = Reply::decode(&t);
+        let _ = Request::decode(&t);
+    }
+}
+
+/// The map checkpoint reader.
+pub fn checkpoint(data: &[u8]) {
+    let cfg = tilt3d_config::RobotConfig::default();
+    if let Ok(mut m) = tilt3d_mapper::Mapper::new(&cfg) {
+        let _ = m.restore_checkpoint_bytes(data);
+    }
+}
+
+/// The `.npy` reader, for every element type the exports use.
+pub fn npy(data: &[u8]) {
+    use tilt3d_mapper::npy::from_bytes;
+    let p = Path::new("fuzz.npy");
+    let _ = from_bytes::<f32>(data, p);
+    let _ = from_bytes::<i8>(data, p);
+    let _ = from_bytes::<u16>(data, p);
+    let _ = from_bytes::<u32>(data, p);
+}
+
+/// A map export directory whose `meta.json` is the input (with small valid
+/// arrays), read and rendered as `tilt3d-render` does.
+pub fn map_export_meta(data: &[u8]) {
+    let dir = std::env::temp_dir().join(format!("tilt3d-fuzz-meta-{}", std::process::id()));
+    if std::fs::create_dir_all(&dir).is_err() {
+        return;
+    }
+    if std::fs::write(dir.join("meta.json"), data).is_err() {
+        return;
+    }
+    let _ = tilt3d_mapper::npy::write(&dir.join("elevation.npy"), &[2, 3], &[0.1f32; 6]);
+    let _ = tilt3d_mapper::npy::write(&dir.join("obstacle.npy"), &[2, 3], &[0i8; 6]);
+    if let Ok(export) = tilt3d_mapper::read_map_export(&dir) {
+        let layers = tilt3d_render::MapLayers::from(&export);
+        let overlay = tilt3d_render::Overlay { robot: Some(export.meta.robot), ..Default::default() };
+        let _ = tilt3d_render::render(&layers, &overlay);
+    }
+}
+
+/// The MCAP replay input.
+pub fn mcap(data: &[u8]) {
+    let _ = tilt3d_replay::mcap::parse_recording(data, "fuzz.mcap");
+}
+
+/// The CARMEN log parser.
+pub fn carmen(data: &[u8]) {
+    let _ = tilt3d_replay::carmen::parse(data, "fuzz.log");
+}
+
+/// The 3DTK slice parser.
+pub fn tdtk(data: &[u8]) {
+    if let Ok(text) = std::str::from_utf8(data) {
+        let _ = tilt3d_mapper::datasets::tdtk::parse(text, "fuzz.txt");
+    }
+}
+
+/// The robot configuration and the scenario file.
+pub fn toml_configs(data: &[u8]) {
+    if let Ok(text) = std::str::from_utf8(data) {
+        let _ = tilt3d_config::RobotConfig::from_toml_str(text, "fuzz.toml");
+        let _ = tilt3d_sim::Scenario::from_toml_str(text, "fuzz.toml");
+    }
+}
