@@ -4,8 +4,18 @@
 # test of the workspace. Arguments go to `cargo test` (e.g. a test name).
 #
 #   tests/run-all.sh            everything (what CI runs)
+#   tests/run-all.sh --quick    the developer's loop: unit, property, offline
+#                               and real-data tests, no process group, no
+#                               outside clients (a few minutes once built)
 set -euo pipefail
 cd "$(dirname "$0")/.."
+
+if [ "${1:-}" = "--quick" ]; then
+  shift
+  # Every crate's own tests; the tests/ crate (real processes, ptys,
+  # outside clients) and the benches are left to the full run.
+  exec cargo test --release --workspace --locked --exclude tilt3d-tests --exclude tilt3d-bench "$@"
+fi
 
 # Outside clients the tests run against, and tools they use:
 #   mrpt-apps  MRPT's LMS2xx driver (rawlog-grabber) reads the virtual LMS291

@@ -75,8 +75,12 @@ pub fn map_export_meta(data: &[u8]) {
     if std::fs::write(dir.join("meta.json"), data).is_err() {
         return;
     }
-    let _ = tilt3d_mapper::npy::write(&dir.join("elevation.npy"), &[2, 3], &[0.1f32; 6]);
-    let _ = tilt3d_mapper::npy::write(&dir.join("obstacle.npy"), &[2, 3], &[0i8; 6]);
+    // The arrays are the same for every input: written once (fsynced writes
+    // would dominate the fuzzer's time).
+    if !dir.join("obstacle.npy").exists() {
+        let _ = tilt3d_mapper::npy::write(&dir.join("elevation.npy"), &[2, 3], &[0.1f32; 6]);
+        let _ = tilt3d_mapper::npy::write(&dir.join("obstacle.npy"), &[2, 3], &[0i8; 6]);
+    }
     if let Ok(export) = tilt3d_mapper::read_map_export(&dir) {
         let layers = tilt3d_render::MapLayers::from(&export);
         let overlay = tilt3d_render::Overlay { robot: Some(export.meta.robot), ..Default::default() };

@@ -56,6 +56,11 @@ pub struct ScannerConfig {
     /// (sicktoolbox: 35 ms; docs/lms2xx-protocol.md §2). 20 byte times at the
     /// line rate are added.
     pub inter_byte_timeout_ms: u32,
+    /// Set the port's low-latency mode (`ASYNC_LOW_LATENCY`, as `setserial
+    /// low_latency`): a USB adapter then forwards bytes within ~1 ms instead
+    /// of its 16 ms latency timer. A port without the setting (a pty) gets
+    /// one warning.
+    pub low_latency: bool,
 }
 
 impl Default for ScannerConfig {
@@ -75,6 +80,7 @@ impl Default for ScannerConfig {
             reconnect_max_ms: 2000,
             response_latency_us: 0,
             inter_byte_timeout_ms: 35,
+            low_latency: false,
         }
     }
 }

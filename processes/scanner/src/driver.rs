@@ -233,6 +233,8 @@ pub struct Lms291Driver {
     wanted_unit: ValueUnit,
     port: Option<TTYPort>,
     port_is_pty: bool,
+    /// `scanner.low_latency` was refused once and said so.
+    low_latency_warned: bool,
     decoder: StreamDecoder,
     rx: [u8; 1024],
     rx_pos: usize,
@@ -281,6 +283,7 @@ impl Lms291Driver {
             wanted_unit,
             port: None,
             port_is_pty: false,
+            low_latency_warned: false,
             decoder: StreamDecoder::new(Direction::FromDevice),
             rx: [0; 1024],
             rx_pos: 0,
@@ -494,6 +497,18 @@ impl Lms291Driver {
             .open_native()
             .map_err(|e| DriverError::Open { path: path.clone(), message: e.to_string() })?;
         self.port_is_pty = is_pty(&port);
+        if self.cfg.low_latency
+            && let Err(e) = crate::low_latency::set_low_latency(port.as_raw_fd(), true)
+            && !self.low_latency_warned
+        {
+            self.low_latency_warned = true;
+            tracing::warn!(
+                device = %path,
+                error = %e,
+                "scanner.low_latency: this port has no low-latency setting (a pty, or an adapter without it); \
+                 replies may reach the driver up to the adapter's latency timer late"
+            );
+        }
         self.port = Some(port);
         self.line_baud = Baud::B9600;
         self.decoder.reset();

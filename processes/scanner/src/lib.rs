@@ -11,6 +11,7 @@
 pub mod clock;
 pub mod codec;
 pub mod driver;
+pub mod low_latency;
 pub mod scan;
 pub mod schedule;
 pub mod stream;
