@@ -109,6 +109,8 @@ pub enum PlanError {
     Scenario { path: PathBuf, message: String },
     #[error(transparent)]
     Config(#[from] tilt3d_config::ConfigError),
+    #[error("output directory: {0}")]
+    OutDir(#[from] tilt3d_files::FileError),
 }
 
 /// What the launcher needs to know of the scenario (the simulator owns the
@@ -226,8 +228,7 @@ impl LaunchPlan {
         };
         // Absolute, normalised paths: they end up in the children's command
         // lines and config, whatever their working directory.
-        std::fs::create_dir_all(&out_root)
-            .map_err(|e| PlanError::Read { path: out_root.clone(), message: format!("cannot create: {e}") })?;
+        tilt3d_files::ensure_dir(&out_root)?;
         let out_root = out_root.canonicalize().unwrap_or(out_root);
         let scenario_path = scenario_path.canonicalize().unwrap_or(scenario_path);
         let run_dir = out_root.join(&head.name);

@@ -6,7 +6,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use tilt3d_common::ipc::Ipc;
 
 use crate::plan::LaunchPlan;
@@ -95,9 +95,9 @@ pub fn run(plan: &LaunchPlan) -> Result<RunSummary> {
     let _ = std::fs::remove_file(&plan.robot.pose.state_path);
     // No stale recording from an earlier run survives this one.
     let _ = std::fs::remove_file(plan.recording_path());
-    std::fs::create_dir_all(plan.device_dir()).with_context(|| format!("creating {}", plan.device_dir().display()))?;
-    std::fs::create_dir_all(plan.run_dir.join("logs"))?;
-    std::fs::create_dir_all(&plan.robot.ipc.root_path)?;
+    tilt3d_files::ensure_dir(&plan.device_dir())?;
+    tilt3d_files::ensure_dir(&plan.run_dir.join("logs"))?;
+    tilt3d_files::ensure_dir(&plan.robot.ipc.root_path)?;
     let cfg_path = plan.robot_config_path();
     tilt3d_files::write_atomic(&cfg_path, plan.robot.to_toml().as_bytes())?;
 

@@ -149,11 +149,7 @@ impl EdgeAwareFilter {
         if left_nb.is_nan() && right_nb.is_nan() {
             // A return with no ranged neighbour in its scan; across scans
             // only a still scene confirms anything.
-            let up = prev.and_then(|p| p.get(j).copied()).unwrap_or(f32::NAN);
-            let down = next.and_then(|p| p.get(j).copied()).unwrap_or(f32::NAN);
-            let confirmed = still
-                && min_neighbour_difference_cm(rho, [up, down, f32::NAN, f32::NAN])
-                    .is_some_and(|d| f64::from(d) <= self.cfg.still_delta_cm);
+            let confirmed = still && confirmed_across(prev, next, j, rho, self.cfg.still_delta_cm);
             return if confirmed { RejectReason::None } else { RejectReason::Isolated };
         }
         let rho = f64::from(rho);
@@ -192,8 +188,7 @@ impl EdgeAwareFilter {
             }
         }
         if still {
-            let up = prev.and_then(|p| p.get(j).copied()).unwrap_or(f32::NAN);
-            let down = next.and_then(|p| p.get(j).copied()).unwrap_or(f32::NAN);
+            let (up, down) = same_beam(prev, next, j);
             let d = min_neighbour_difference_cm(rho as f32, [up, down, left_nb, right_nb]);
             if !d.is_some_and(|d| f64::from(d) <= self.cfg.still_delta_cm) {
                 return RejectReason::Isolated;
@@ -205,9 +200,14 @@ impl EdgeAwareFilter {
 
 /// Whether beam `j` of the scan before or after lies within `delta_cm` of `rho`.
 fn confirmed_across(prev: Option<&[f32]>, next: Option<&[f32]>, j: usize, rho: f32, delta_cm: f64) -> bool {
-    let up = prev.and_then(|p| p.get(j).copied()).unwrap_or(f32::NAN);
-    let down = next.and_then(|p| p.get(j).copied()).unwrap_or(f32::NAN);
+    let (up, down) = same_beam(prev, next, j);
     min_neighbour_difference_cm(rho, [up, down, f32::NAN, f32::NAN]).is_some_and(|d| f64::from(d) <= delta_cm)
+}
+
+/// Beam `j` of the scans before and after (Eq. 10's i±1), NaN where absent.
+fn same_beam(prev: Option<&[f32]>, next: Option<&[f32]>, j: usize) -> (f32, f32) {
+    let at = |s: Option<&[f32]>| s.and_then(|p| p.get(j).copied()).unwrap_or(f32::NAN);
+    (at(prev), at(next))
 }
 
 #[cfg(test)]

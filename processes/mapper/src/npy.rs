@@ -151,11 +151,11 @@ pub fn from_bytes<T: NpyElement>(bytes: &[u8], origin: &Path) -> Result<NpyArray
         .and_then(|d| d.split('\'').next())
         .ok_or_else(|| NpyError::Header { path: path.clone(), what: "descr is not a string".into() })?;
     // '<u1' and '|u1' are the same for one-byte types.
-    let same = descr == T::DESCR
-        || (T::DESCR.starts_with('|')
-            && descr.len() == 3
-            && descr[1..] == T::DESCR[1..]
-            && descr.starts_with(['<', '>', '=']));
+    // Compared as bytes: a descr of other (multi-byte) characters must be
+    // refused, not sliced inside a character (found by the npy fuzz target).
+    let (d, want) = (descr.as_bytes(), T::DESCR.as_bytes());
+    let same =
+        d == want || (want[0] == b'|' && d.len() == 3 && d[1..] == want[1..] && matches!(d[0], b'<' | b'>' | b'='));
     if !same {
         return Err(NpyError::Dtype { path, found: descr.to_string(), expected: T::DESCR });
     }

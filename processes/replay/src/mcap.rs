@@ -171,7 +171,9 @@ impl<'a> StrictRecords<'a> {
         Self { rest: bytes, consumed: 0, reader: ::mcap::sans_io::LinearReader::new_with_options(options) }
     }
 
-    fn next(&mut self) -> Result<Next<'static>, ::mcap::McapError> {
+    /// The next record the replay uses (schemas, channels, messages,
+    /// metadata); the others are skipped unparsed.
+    fn next(&mut self) -> Result<Next<'static>, String> {
         use ::mcap::sans_io::LinearReadEvent;
         while let Some(event) = self.reader.next_event() {
             match event {
@@ -183,20 +185,81 @@ impl<'a> StrictRecords<'a> {
                     self.consumed += n;
                 }
                 Ok(LinearReadEvent::Record { data, opcode }) => {
-                    return ::mcap::read::parse_record(opcode, data).map(|r| Next::Record(r.into_owned()));
+                    if !USED_OPCODES.contains(&opcode) {
+                        continue;
+                    }
+                    // The mcap parser reserves a string's declared length
+                    // before reading it (up to 4 GiB from 4 bytes of a
+                    // damaged file: found by the mcap fuzz target), so the
+                    // lengths are checked against the record first.
+                    if !lengths_fit(opcode, data) {
+                        return Err(format!("a length inside record 0x{opcode:02x} exceeds the record"));
+                    }
+                    return ::mcap::read::parse_record(opcode, data)
+                        .map(|r| Next::Record(r.into_owned()))
+                        .map_err(|e| e.to_string());
                 }
                 Err(::mcap::McapError::UnexpectedEof) => return Ok(Next::Truncated(self.consumed)),
-                Err(e) => return Err(e),
+                Err(e) => return Err(e.to_string()),
             }
         }
         Ok(Next::End)
     }
 }
 
+/// Schema, Channel, Message and Metadata: the records a replay reads.
+const USED_OPCODES: [u8; 4] = [0x03, 0x04, 0x05, 0x0C];
+
+/// Whether every length prefix in record `opcode` (MCAP spec layouts:
+/// strings and byte arrays with a u32 length, maps with a u32 byte length)
+/// lies within `data`.
+fn lengths_fit(opcode: u8, data: &[u8]) -> bool {
+    struct Fields<'a>(&'a [u8]);
+    impl Fields<'_> {
+        fn skip(&mut self, n: usize) -> bool {
+            match self.0.get(n..) {
+                Some(rest) => {
+                    self.0 = rest;
+                    true
+                }
+                None => false,
+            }
+        }
+        fn len(&mut self) -> Option<usize> {
+            let b: [u8; 4] = self.0.get(..4)?.try_into().ok()?;
+            self.0 = &self.0[4..];
+            Some(u32::from_le_bytes(b) as usize)
+        }
+        /// A string or byte array.
+        fn prefixed(&mut self) -> bool {
+            self.len().is_some_and(|n| self.skip(n))
+        }
+        /// A string → string map.
+        fn map(&mut self) -> bool {
+            let Some(n) = self.len() else { return false };
+            let Some(body) = self.0.get(..n) else { return false };
+            let mut inner = Fields(body);
+            while !inner.0.is_empty() {
+                if !(inner.prefixed() && inner.prefixed()) {
+                    return false;
+                }
+            }
+            self.skip(n)
+        }
+    }
+    let mut f = Fields(data);
+    match opcode {
+        0x03 => f.skip(2) && f.prefixed() && f.prefixed() && f.prefixed(),
+        0x04 => f.skip(4) && f.prefixed() && f.prefixed() && f.map(),
+        0x05 => f.skip(22),
+        0x0C => f.prefixed() && f.map(),
+        _ => false,
+    }
+}
+
 /// [`read_recording`] of bytes in memory; `origin` names them in errors.
 pub fn parse_recording(bytes: &[u8], origin: &str) -> Result<Recording, ReplayError> {
-    let corrupt =
-        |e: ::mcap::McapError| input_error(origin, format!("not a readable MCAP file (truncated or corrupt): {e}"));
+    let corrupt = |e: String| input_error(origin, format!("not a readable MCAP file (truncated or corrupt): {e}"));
     let mut reader = StrictRecords::new(bytes);
     let mut schemas: HashMap<u16, (String, String)> = HashMap::new();
     let mut channels: HashMap<u16, Option<Raw>> = HashMap::new();

@@ -569,3 +569,29 @@ fn the_cli_replays_a_positional_recording_into_file_dot_replay() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("bad.mcap"));
 }
+
+#[test]
+fn a_string_length_beyond_its_record_is_refused_before_anything_is_reserved() {
+    // Found by the mcap fuzz target: a Header record whose profile string
+    // claims 2 GiB made the parser reserve it (an abort under a memory limit).
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fuzz/regressions/mcap");
+    let mut n = 0;
+    for f in std::fs::read_dir(&dir).unwrap() {
+        let bytes = std::fs::read(f.unwrap().path()).unwrap();
+        let _ = parse_recording(&bytes, "oom.mcap");
+        n += 1;
+    }
+    assert!(n > 0, "the regression inputs are in {}", dir.display());
+    // A Schema record whose name claims more bytes than the record holds
+    // (outside chunks, so no chunk CRC stands before the length check).
+    let mut w = ::mcap::WriteOptions::new().use_chunks(false).create(std::io::Cursor::new(Vec::new())).unwrap();
+    w.add_schema(ScanPacket::schema_name(), RAW_ENCODING, b"").unwrap();
+    w.finish().unwrap();
+    let good = w.into_inner().into_inner();
+    let at =
+        good.windows(ScanPacket::schema_name().len()).position(|x| x == ScanPacket::schema_name().as_bytes()).unwrap();
+    let mut bad = good.clone();
+    bad[at - 4..at].copy_from_slice(&0x7FFF_FFFFu32.to_le_bytes());
+    let e = parse_recording(&bad, "long.mcap").unwrap_err().to_string();
+    assert!(e.contains("long.mcap") && e.contains("exceeds the record"), "{e}");
+}

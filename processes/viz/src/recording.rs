@@ -288,7 +288,7 @@ impl Recording {
     ) -> Result<Self, VizError> {
         let err = |message: String| VizError::CreateRecording { path: path.to_path_buf(), message };
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(|e| err(format!("cannot create {}: {e}", dir.display())))?;
+            tilt3d_files::ensure_dir(dir).map_err(|e| err(e.to_string()))?;
         }
         let file = File::create(path).map_err(|e| err(e.to_string()))?;
         let options = McapWriteOptions::default()

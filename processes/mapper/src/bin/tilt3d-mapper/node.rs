@@ -326,33 +326,36 @@ fn write_export(
         log.write(dir)?;
     }
     let c = mapper.counters();
-    let stats = format!(
-        "{{\n  \"latency_receive_to_publish_us\": {},\n  \"scans_received\": {},\n  \"scans_processed\": {},\n  \"scans_processed_this_instance\": {},\n  \
-         \"beams_used\": {},\n  \"beams_no_echo\": {},\n  \"beams_daf_rejected\": {},\n  \"beams_unused\": {},\n  \
-         \"beams_state_missing\": {},\n  \"seq_breaks\": {},\n  \"bad_packets\": {},\n  \"degraded_scans\": {},\n  \"overruns\": {},\n  \"shed_scans\": {},\n  \
-         \"missed_deadlines\": {},\n  \
-         \"late_state_samples\": {},\n  \"late_state_samples_needed\": {},\n  \"early_release_scans\": {},\n  \
-         \"state_queue_overflows\": {}\n}}\n",
-        latency.summary().to_json(),
-        c.scans_received,
-        l.scans_total,
-        c.scans_processed,
-        c.beams_used,
-        c.beams_no_echo,
-        c.beams_daf_rejected,
-        c.beams_unused,
-        c.beams_state_missing,
-        c.seq_breaks,
-        c.bad_packets,
-        c.degraded_scans,
-        l.overruns,
-        l.shed_scans,
-        l.missed_deadlines,
-        l.gate.late_samples,
-        l.gate.late_samples_needed,
-        l.gate.early_release_scans,
-        l.gate.queue_overflows
-    );
+    let lat = latency.summary();
+    let stats = serde_json::json!({
+        "latency_receive_to_publish_us": {
+            "count": lat.count, "p50_us": lat.p50_us, "p99_us": lat.p99_us,
+            "p99_9_us": lat.p999_us, "max_us": lat.max_us, "mean_us": (lat.mean_us * 10.0).round() / 10.0,
+        },
+        "scans_received": c.scans_received,
+        "scans_processed": l.scans_total,
+        "scans_processed_this_instance": c.scans_processed,
+        "beams_used": c.beams_used,
+        "beams_no_echo": c.beams_no_echo,
+        "beams_daf_rejected": c.beams_daf_rejected,
+        "beams_rejected_by_reason": {
+            "daf": c.rejected_by_reason[1], "mixed": c.rejected_by_reason[2],
+            "pulse": c.rejected_by_reason[3], "isolated": c.rejected_by_reason[4],
+        },
+        "beams_unused": c.beams_unused,
+        "beams_state_missing": c.beams_state_missing,
+        "seq_breaks": c.seq_breaks,
+        "bad_packets": c.bad_packets,
+        "degraded_scans": c.degraded_scans,
+        "overruns": l.overruns,
+        "shed_scans": l.shed_scans,
+        "missed_deadlines": l.missed_deadlines,
+        "late_state_samples": l.gate.late_samples,
+        "late_state_samples_needed": l.gate.late_samples_needed,
+        "early_release_scans": l.gate.early_release_scans,
+        "state_queue_overflows": l.gate.queue_overflows,
+    });
+    let stats = format!("{stats:#}\n");
     tilt3d_files::write_atomic(&dir.join("mapper_stats.json"), stats.as_bytes())?;
     staged.commit()?;
     tracing::info!(dir = %cfg.mapper.export_dir.display(), "map export written");
