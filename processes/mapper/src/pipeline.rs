@@ -517,9 +517,6 @@ impl Mapper {
         c.beams_used += u64::from(r.counts.used);
         c.beams_no_echo += u64::from(r.counts.no_echo);
         c.beams_daf_rejected += u64::from(r.counts.daf_rejected);
-        for &why in &r.reject_reasons[..n] {
-            c.rejected_by_reason[usize::from(why).min(4)] += u64::from(why != 0);
-        }
         c.beams_unused += u64::from(r.counts.unused);
         c.beams_state_missing += u64::from(r.counts.state_missing);
         c.degraded_scans += u64::from(self.degraded);
@@ -583,6 +580,7 @@ impl Mapper {
         };
         if why != RejectReason::None {
             self.report.reject_reasons[j] = why as u8;
+            self.counters.rejected_by_reason[why as usize] += 1;
             self.place_rejected(j, rho_cm, &table, &pose);
             return BeamDecision::DafRejected;
         }
