@@ -20,6 +20,7 @@ use tilt3d_scanner::schedule::QuerySchedule;
 use tilt3d_scanner::stream::{DecoderEvent, Direction, StreamDecoder};
 use tilt3d_scanner::{Lms291Driver, RunEvent, ScannerCounters, monotonic_ns};
 use tilt3d_shared_types::{LMS_REVOLUTION_NS, RangeUnit, ScanPacket};
+use tilt3d_sim_devices::host_line::UsbSerialAdapter;
 use tilt3d_sim_devices::lms291::{
     FACTORY_CONFIG, FaultConfig, Lms291Handle, SentScan, TestPattern, VirtualLms291, VirtualLmsConfig,
 };
@@ -198,6 +199,79 @@ fn init_at_9600_switches_to_500k_and_scans_flow_at_25_hz() {
     assert!(scans.windows(2).all(|w| w[1].seq == w[0].seq + 1));
     // Clean stop put the device back to 9600 and on-request mode.
     assert_eq!(h.snapshot().baud, Baud::B9600);
+}
+
+/// A USB–RS-422 adapter as shipped (FTDI: 62-byte packets, 16 ms latency
+/// timer) at 500 kbaud holds the last 50 bytes of every scan for up to
+/// 16 ms. The cycle must still hold 40 ms, and the stamps must still match
+/// the true beams: the timestamp model takes the wire time from the reads'
+/// envelope (scanner::clock::ArrivalLog), not from the read that completed
+/// the telegram, and the next request goes out on time while a held tail is
+/// still on its way (scanner::driver, "Query cycle").
+#[test]
+fn behind_a_16_ms_usb_adapter_the_cycle_holds_and_stamps_stay_within_1_ms() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let dev = device(dir.path(), |c| c.line.adapter = Some(UsbSerialAdapter::FTDI_DEFAULT));
+    let h = dev.handle();
+    let run = run_driver(driver_cfg(h.link_path()));
+    wait_sent(&h, 1, Duration::from_secs(5));
+    std::thread::sleep(Duration::from_secs(4));
+    let (scans, counters) = run.finish();
+
+    assert!(scans.len() > 80, "{} scans", scans.len());
+    let span_s = (scans.last().unwrap().host_receive_stamp_ns - scans[0].host_receive_stamp_ns) as f64 * 1e-9;
+    let rate = (scans.len() - 1) as f64 / span_s;
+    let sent = h.sent_scans();
+    let mut i = 0;
+    let mut truth_err_ns = Vec::new();
+    let mut held_ns = Vec::new();
+    for p in &scans {
+        while i < sent.len() && !same_scan(p, &sent[i]) {
+            i += 1;
+        }
+        assert!(i < sent.len(), "scan seq {} matches nothing the device sent", p.seq);
+        let s = &sent[i];
+        truth_err_ns.push(p.last_beam_stamp_ns as i64 - s.last_beam_stamp_ns as i64);
+        // How long after the wire the completing read came: the adapter's hold.
+        held_ns.push(p.host_receive_stamp_ns as i64 - s.tx_end_ns as i64);
+        i += 1;
+    }
+    let pct = |v: &[i64], q: f64| {
+        let mut v = v.to_vec();
+        v.sort_unstable();
+        v[((v.len() - 1) as f64 * q) as usize]
+    };
+    let abs: Vec<i64> = truth_err_ns.iter().map(|e| e.abs()).collect();
+    let (t50, t90) = (pct(&abs, 0.5), pct(&abs, 0.9));
+    let (h50, h90) = (pct(&held_ns, 0.5), pct(&held_ns, 0.9));
+    eprintln!(
+        "behind the adapter: {rate:.2} Hz, {} slips, {} early requests in {} requests; \
+         completing read after the wire: median {h50} ns, p90 {h90} ns; \
+         last-beam stamp vs the true beam: median |e| {t50} ns, p90 {t90} ns, earliest {} ns",
+        counters.cycle_slips,
+        counters.early_requests,
+        counters.requests,
+        truth_err_ns.iter().min().unwrap()
+    );
+    // The adapter really held the tails (else this test proves nothing).
+    assert!(h90 > 10_000_000, "completing reads only {h90} ns after the wire: no adapter hold");
+    // The stamps: a model that trusted the completing read would be ~15 ms
+    // late. The margin on p90 is for a machine loaded by parallel builds.
+    assert!(t50 < 1_000_000, "stamp error vs the true last beam: median {t50} ns");
+    assert!(t90 < 2_000_000, "stamp error vs the true last beam: p90 {t90} ns");
+    // The cycle: the replies that wait longest for their scan end ~49 ms
+    // after their request behind the adapter; without the early request every
+    // other cycle would slip.
+    assert!(counters.early_requests > 0, "{counters:?}");
+    assert!(rate > 24.0, "scan rate {rate:.2} Hz");
+    assert!(counters.cycle_slips <= 2, "{} slips in {} requests", counters.cycle_slips, counters.requests);
+    assert_eq!(
+        counters.crc_failures + counters.stalls + counters.device_lost + counters.ack_timeouts,
+        0,
+        "{counters:?}"
+    );
+    assert!(scans.windows(2).all(|w| w[1].seq == w[0].seq + 1));
 }
 
 #[test]
@@ -591,6 +665,7 @@ fn byte_faults_and_garbage_never_become_scans() {
     }
     // And the intact ones got through (allowing a few lost to a neighbour's damage).
     let intact = sent.iter().filter(|s| s.byte_faults == 0).count();
+    eprintln!("{} of {intact} intact scans delivered, {damaged} damaged; {counters:?}", scans.len());
     assert!(scans.len() + 5 >= intact, "{} of {intact} intact scans delivered, {counters:?}", scans.len());
     assert!(counters.crc_failures + counters.short_telegrams > 0, "{counters:?}");
 }

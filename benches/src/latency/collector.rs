@@ -62,6 +62,32 @@ pub struct Counts {
     pub period_max_ns: u64,
 }
 
+/// What a missed deadline was, as the stamps show it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MissKind {
+    /// The request went out late though the reply before it had ended in
+    /// time: the scanner process woke late.
+    RequestLate,
+    /// The reply before the request ended after the request was due: the
+    /// device, the line or the driver's reads were late.
+    ReplyLate,
+    /// The mapper published the cycle's tile after the next request was due.
+    TileLate,
+    /// Scans missing from the sequence (dropped by the driver).
+    ScanLost,
+}
+
+/// One missed deadline.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Miss {
+    /// When it was detected (CLOCK_MONOTONIC ns).
+    pub at_ns: u64,
+    /// How much later than its deadline, ns (a lost scan: the cycles lost).
+    pub late_ns: u64,
+    pub kind: MissKind,
+}
+
 /// One stage in the report.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Stage {
@@ -92,9 +118,10 @@ pub struct StageCollector {
     recent: [(u64, u64, u64); RECENT_SCANS],
     recent_len: usize,
     recent_next: usize,
-    last_scan: Option<(u64, u64)>,
-    /// When each missed deadline was detected (CLOCK_MONOTONIC ns), up to [`MISS_TIMES`].
-    miss_times_ns: Vec<u64>,
+    /// (seq, cycle start, receive stamp) of the last scan.
+    last_scan: Option<(u64, u64, u64)>,
+    /// The missed deadlines, up to [`MISS_TIMES`].
+    misses: Vec<Miss>,
 }
 
 /// `later − earlier` when both are set and in order.
@@ -126,21 +153,21 @@ impl StageCollector {
             recent_len: 0,
             recent_next: 0,
             last_scan: None,
-            miss_times_ns: Vec::with_capacity(MISS_TIMES),
+            misses: Vec::with_capacity(MISS_TIMES),
         }
     }
 
     /// One missed deadline, detected at `at_ns`.
-    fn missed(&mut self, at_ns: u64) {
+    fn missed(&mut self, at_ns: u64, late_ns: u64, kind: MissKind) {
         self.counts.missed_deadlines += 1;
-        if self.miss_times_ns.len() < MISS_TIMES {
-            self.miss_times_ns.push(at_ns);
+        if self.misses.len() < MISS_TIMES {
+            self.misses.push(Miss { at_ns, late_ns, kind });
         }
     }
 
-    /// When the missed deadlines were detected, in order (the first [`MISS_TIMES`]).
-    pub fn miss_times_ns(&self) -> &[u64] {
-        &self.miss_times_ns
+    /// The missed deadlines, in order (the first [`MISS_TIMES`]).
+    pub fn misses(&self) -> &[Miss] {
+        &self.misses
     }
 
     pub fn counts(&self) -> Counts {
@@ -169,22 +196,22 @@ impl StageCollector {
         let recording = recv >= self.record_from_ns && recv > 0;
         // Where this scan stands in the sequence: the next one, after a gap,
         // a replay of the last one, or a restarted scanner.
-        let step = self
-            .last_scan
-            .map(|(last_seq, last_recv)| (p.seq.cmp(&last_seq), p.seq.saturating_sub(last_seq), last_recv));
+        let step = self.last_scan.map(|(last_seq, last_start, last_recv)| {
+            (p.seq.cmp(&last_seq), p.seq.saturating_sub(last_seq), last_start, last_recv)
+        });
         match step {
-            Some((std::cmp::Ordering::Equal, _, _)) => return, // history replayed on reconnect
-            Some((std::cmp::Ordering::Less, _, _)) => self.counts.scanner_restarts += 1,
-            Some((std::cmp::Ordering::Greater, 1, last_start)) if recording => {
-                self.record_period(last_start, cycle_start)
+            Some((std::cmp::Ordering::Equal, ..)) => return, // history replayed on reconnect
+            Some((std::cmp::Ordering::Less, ..)) => self.counts.scanner_restarts += 1,
+            Some((std::cmp::Ordering::Greater, 1, last_start, last_recv)) if recording => {
+                self.record_period(last_start, last_recv, cycle_start)
             }
-            Some((std::cmp::Ordering::Greater, gap, _)) if recording && gap > 1 => {
+            Some((std::cmp::Ordering::Greater, gap, ..)) if recording && gap > 1 => {
                 self.counts.lost_scans += gap - 1;
-                self.missed(recv);
+                self.missed(recv, (gap - 1) * self.cycle_ns, MissKind::ScanLost);
             }
             _ => {}
         }
-        self.last_scan = Some((p.seq, cycle_start));
+        self.last_scan = Some((p.seq, cycle_start, recv));
         if !recording {
             return;
         }
@@ -202,7 +229,8 @@ impl StageCollector {
         }
     }
 
-    fn record_period(&mut self, last_start: u64, start: u64) {
+    /// The cycle from `last_start` (whose reply ended at `last_recv`) to `start`.
+    fn record_period(&mut self, last_start: u64, last_recv: u64, start: u64) {
         let Some(period) = span(last_start, start) else {
             self.counts.bad_stamps += 1;
             return;
@@ -210,7 +238,10 @@ impl StageCollector {
         self.cycle_period.record_ns(period);
         self.cycle_deviation.record_ns(period.abs_diff(self.cycle_ns));
         if period > self.cycle_ns + self.tolerance_ns {
-            self.missed(start);
+            // The request waits for the reply before it (query mode): a reply
+            // that ended after the request was due delayed it.
+            let kind = if last_recv > last_start + self.cycle_ns { MissKind::ReplyLate } else { MissKind::RequestLate };
+            self.missed(start, period - self.cycle_ns, kind);
         }
         self.counts.period_min_ns = match self.counts.period_min_ns {
             0 => period,
@@ -270,7 +301,7 @@ impl StageCollector {
             && t.stamp_ns > start + self.cycle_ns
         {
             self.counts.late_tiles += 1;
-            self.missed(t.stamp_ns);
+            self.missed(t.stamp_ns, t.stamp_ns - (start + self.cycle_ns), MissKind::TileLate);
         }
     }
 
@@ -389,6 +420,21 @@ mod tests {
         assert_eq!(c.counts().missed_deadlines, 0);
         c.on_tile(&tile(2, recv[1], T0 + 121 * MS), T0 + 121 * MS);
         assert_eq!((c.counts().missed_deadlines, c.counts().late_tiles), (1, 1));
+        assert_eq!(c.misses(), [Miss { at_ns: T0 + 121 * MS, late_ns: MS, kind: MissKind::TileLate }]);
+    }
+
+    #[test]
+    fn a_slipped_cycle_is_named_by_which_side_was_late() {
+        let mut c = StageCollector::new(40 * MS, 5 * MS, T0);
+        // 1 → 2: the reply of 1 ended 34 ms in, yet request 2 went out 48 ms
+        // after request 1: the request was late.
+        c.on_scan(&queried(1, T0, T0 + 34 * MS), T0 + 34 * MS);
+        // 2 → 3: the reply of 2 ended 47 ms after its request, past the
+        // 40 ms when request 3 was due: the reply was late.
+        c.on_scan(&queried(2, T0 + 48 * MS, T0 + 95 * MS), T0 + 95 * MS);
+        c.on_scan(&queried(3, T0 + 96 * MS, T0 + 130 * MS), T0 + 130 * MS);
+        let kinds: Vec<(MissKind, u64)> = c.misses().iter().map(|m| (m.kind, m.late_ns / MS)).collect();
+        assert_eq!(kinds, [(MissKind::RequestLate, 8), (MissKind::ReplyLate, 8)]);
     }
 
     #[test]
@@ -405,6 +451,8 @@ mod tests {
         assert_eq!(n.scans, 3, "warm-up scan and the duplicate are not recorded");
         assert_eq!(n.lost_scans, 2);
         assert_eq!(n.missed_deadlines, 1);
+        assert_eq!(c.misses()[0].kind, MissKind::ScanLost);
+        assert_eq!(c.misses()[0].late_ns, 80 * MS);
         assert_eq!(n.scanner_restarts, 1);
         // the period 1 → 2 straddles the warm-up start: recorded (2 was received after it)
         assert_eq!(summary(&c.stages(), "cycle_period").count, 1);

@@ -30,6 +30,7 @@
 //! permitted; a warning otherwise), so a missed deadline is the robot
 //! processes' own. The JSON records every process's scheduling.
 
+pub mod causes;
 pub mod collector;
 pub mod system;
 pub mod world;
@@ -45,12 +46,13 @@ use iceoryx2::waitset::WaitSetRunResult;
 use serde::Serialize;
 use tilt3d_common::clock::monotonic_ns;
 use tilt3d_common::ipc::{Consumer, Ipc};
-use tilt3d_config::{IpcConfig, RealtimeConfig, RobotConfig};
+use tilt3d_config::{IpcConfig, RealtimeConfig, RealtimePolicy, RobotConfig};
 use tilt3d_launch::plan::LaunchPlan;
 use tilt3d_launch::run::{ROBOT_PROCESSES, sibling_binary};
-use tilt3d_shared_types::{FlatnessVerdict, GridTile, ScanPacket, services};
+use tilt3d_shared_types::{FlatnessVerdict, GridTile, Heartbeat, ScanPacket, name_str, services};
 
 use crate::machine::MachineInfo;
+use causes::{CounterLog, MissCause, NamedMiss};
 use collector::{Counts, Stage, StageCollector};
 use system::{CpuUse, Hog, ProcessScheduling, StealLog, StealSummary};
 use world::Motion;
@@ -100,6 +102,42 @@ pub struct LatencyArgs {
     /// Write the JSON result here (default: <target>/tilt3d-bench/latency-<time>.json).
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// `rt` mode: the real-time policy of the robot processes (the
+    /// simulator stays SCHED_FIFO above them).
+    #[arg(long, value_enum, default_value_t = Policy::Fifo)]
+    pub policy: Policy,
+    /// `rt` mode: `units` pins each robot process to the CPU its systemd
+    /// unit names (deploy/systemd, `CPUAffinity=`); `none` leaves every one
+    /// free to move to the other core when the host stalls one.
+    #[arg(long, value_enum, default_value_t = Pinning::Units)]
+    pub pinning: Pinning,
+}
+
+/// `--policy`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Policy {
+    Fifo,
+    Rr,
+}
+
+impl From<Policy> for RealtimePolicy {
+    fn from(p: Policy) -> Self {
+        match p {
+            Policy::Fifo => RealtimePolicy::Fifo,
+            Policy::Rr => RealtimePolicy::Rr,
+        }
+    }
+}
+
+/// `--pinning`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Pinning {
+    /// The CPUs of deploy/systemd's units.
+    Units,
+    /// No CPU affinity.
+    None,
 }
 
 impl LatencyArgs {
@@ -116,6 +154,13 @@ impl LatencyArgs {
         check("warmup-seconds", self.warmup_seconds, 0.0, 120.0, false)?;
         check("tolerance-ms", self.tolerance_ms, 0.0, 1000.0, true)?;
         check("first-scan-timeout-s", self.first_scan_timeout_s, 1.0, 600.0, false)?;
+        if self.mode != Mode::Rt && (self.policy != Policy::Fifo || self.pinning != Pinning::Units) {
+            return Err(format!(
+                "--policy and --pinning set the real-time settings of --mode rt; --mode {} runs the robot at \
+                 SCHED_OTHER",
+                format!("{:?}", self.mode).to_lowercase()
+            ));
+        }
         Ok(self)
     }
 }
@@ -131,6 +176,9 @@ pub struct LatencySettings {
     pub tolerance_ms: f64,
     pub motion: &'static str,
     pub hog: Option<String>,
+    /// `rt` only: the robot processes' real-time policy and CPU pinning.
+    pub policy: Option<Policy>,
+    pub pinning: Option<Pinning>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -159,10 +207,17 @@ pub struct LatencyReport {
     pub counts: Counts,
     /// The VM's steal time over the measurement and before each missed deadline.
     pub steal: Option<StealSummary>,
+    /// Missed deadlines by cause (causes.rs), and each one (the first
+    /// [`MISSES_LISTED`]) with what its cause rests on.
+    pub misses_by_cause: std::collections::BTreeMap<&'static str, u64>,
+    pub misses: Vec<NamedMiss>,
     /// Why the run ended before its time, if it did.
     pub ended_early: Option<String>,
     pub warnings: Vec<String>,
 }
+
+/// Missed deadlines listed one by one in the report (all are counted).
+pub const MISSES_LISTED: usize = 200;
 
 /// The console table of a report.
 pub fn format_table(r: &LatencyReport) -> String {
@@ -241,6 +296,24 @@ pub fn format_table(r: &LatencyReport) -> String {
             st.max_in_1s_ms,
             misses.join(", ")
         );
+    }
+    if !r.misses.is_empty() {
+        let by: Vec<String> = r.misses_by_cause.iter().map(|(c, n)| format!("{c} {n}")).collect();
+        let _ = writeln!(s, "missed deadlines by cause: {}", by.join(", "));
+        for m in r.misses.iter().take(20) {
+            let _ = writeln!(
+                s,
+                "  at {:>7.1} s  {:<13} {:>6.1} ms late  {}: {}",
+                m.at_s,
+                format!("{:?}", m.kind),
+                m.late_ms,
+                m.cause.label(),
+                m.evidence
+            );
+        }
+        if r.misses.len() > 20 {
+            let _ = writeln!(s, "  … {} more in the JSON", r.misses.len() - 20);
+        }
     }
     if let Some(e) = &r.ended_early {
         let _ = writeln!(s, "ended early: {e}");
@@ -468,7 +541,11 @@ pub fn run(args: &LatencyArgs) -> Result<LatencyReport> {
     let run_dir = out.join(&name);
     let template_path = args.robot_config.clone().unwrap_or_else(world::default_robot_template);
     let template = RobotConfig::load(&template_path)?;
-    let project_rt = world::project_realtime(&world::default_systemd_dir(), &ROBOT_PROCESSES, machine.nproc)?;
+    let mut project_rt = world::project_realtime(&world::default_systemd_dir(), &ROBOT_PROCESSES, machine.nproc)?;
+    project_rt.policy = args.policy.into();
+    if args.pinning == Pinning::None {
+        project_rt.cpus.clear();
+    }
     // The simulator is the hardware in every mode: a real LMS291's mirror and
     // UART keep time whatever the host's scheduler does, so it runs above the
     // robot processes even where they run SCHED_OTHER (idle, hog).
@@ -523,7 +600,9 @@ pub fn run(args: &LatencyArgs) -> Result<LatencyReport> {
     }
     // The group and the bench's node are gone now.
     crate::remove_run_shm(&robot.ipc.prefix);
-    let (collector, ended_early, processes, cpu, steal) = outcome?;
+    let Measured { collector, ended_early, processes, cpu, steal, counters, measured_from_ns } = outcome?;
+    let (misses, misses_by_cause) =
+        name_misses(&collector, steal.as_ref(), &counters, plan.robot.ipc.heartbeat_ms * 1_000_000, measured_from_ns);
     let group_cpu_percent_of_one_core = cpu
         .iter()
         .filter(|c| ROBOT_PROCESSES.iter().any(|r| c.name == format!("tilt3d-{r}")))
@@ -551,6 +630,8 @@ pub fn run(args: &LatencyArgs) -> Result<LatencyReport> {
             tolerance_ms: args.tolerance_ms,
             motion: if args.hold_still { "still" } else { "back and forth, 4 m legs at 0.25 m/s" },
             hog: hog_command,
+            policy: (args.mode == Mode::Rt).then_some(args.policy),
+            pinning: (args.mode == Mode::Rt).then_some(args.pinning),
         },
         group: GroupInfo {
             run_dir: run_dir.display().to_string(),
@@ -565,9 +646,48 @@ pub fn run(args: &LatencyArgs) -> Result<LatencyReport> {
         stages: collector.stages(),
         counts,
         steal,
+        misses_by_cause,
+        misses,
         ended_early,
         warnings,
     })
+}
+
+/// Each missed deadline with its cause (causes.rs), and the count per cause.
+fn name_misses(
+    collector: &StageCollector,
+    steal: Option<&StealSummary>,
+    counters: &CounterLog,
+    heartbeat_ns: u64,
+    measured_from_ns: u64,
+) -> (Vec<NamedMiss>, std::collections::BTreeMap<&'static str, u64>) {
+    let mut by_cause: std::collections::BTreeMap<&'static str, u64> = std::collections::BTreeMap::new();
+    let mut listed = Vec::new();
+    for (i, m) in collector.misses().iter().enumerate() {
+        // The steal summary lists the misses in the same order.
+        let steal_ms = steal.and_then(|s| s.in_1s_before_each_miss_ms.get(i).copied()).filter(|v| v.is_finite());
+        let (cause, evidence) = causes::name_miss(m, steal_ms, counters, heartbeat_ns);
+        *by_cause.entry(cause.label()).or_default() += 1;
+        if listed.len() < MISSES_LISTED {
+            listed.push(NamedMiss {
+                at_s: m.at_ns.saturating_sub(measured_from_ns) as f64 * 1e-9,
+                kind: m.kind,
+                late_ms: m.late_ns as f64 / 1e6,
+                steal_1s_before_ms: steal_ms,
+                cause,
+                evidence,
+            });
+        }
+    }
+    // Misses beyond those kept with their times are counted, not named.
+    let unnamed = collector.counts().missed_deadlines.saturating_sub(collector.misses().len() as u64);
+    if unnamed > 0 {
+        by_cause.insert("not kept", unnamed);
+    }
+    for c in MissCause::ALL {
+        by_cause.entry(c.label()).or_default();
+    }
+    (listed, by_cause)
 }
 
 /// How a run schedules the group.
@@ -587,32 +707,34 @@ fn check_scheduling(launcher_pid: u32, scheduling: &Scheduling, warnings: &mut V
         let role = comm.strip_prefix("tilt3d-").unwrap_or(&comm).to_string();
         let Some(mut s) = system::scheduling_of(pid, &comm) else { continue };
         let wanted = if role == "sim" {
-            scheduling.sim_fifo_priority
+            scheduling.sim_fifo_priority.map(|p| (RealtimePolicy::Fifo, p))
         } else {
-            scheduling.realtime.and_then(|rt| rt.fifo_priority.get(&role).copied())
+            scheduling.realtime.and_then(|rt| rt.fifo_priority.get(&role).map(|&p| (rt.policy, p)))
         };
-        if let Some(prio) = wanted {
-            if s.policy == "SCHED_FIFO" && s.priority == prio {
+        if let Some((policy, prio)) = wanted {
+            if s.policy == policy.sched_name() && s.priority == prio {
                 s.set_by = "process";
             } else {
                 if role != "sim" {
                     warnings.push(format!(
-                        "{comm} runs {} {} although [realtime] asks SCHED_FIFO {prio}: set from outside, as systemd does",
-                        s.policy, s.priority
+                        "{comm} runs {} {} although [realtime] asks {} {prio}: set from outside, as systemd does",
+                        s.policy,
+                        s.priority,
+                        policy.sched_name()
                     ));
                 }
                 let cpus = match scheduling.realtime {
                     Some(rt) if role != "sim" => rt.cpus.get(&role).map(Vec::as_slice),
                     _ => None,
                 };
-                match system::set_fifo(pid, prio, cpus) {
+                match system::set_realtime(pid, policy, prio, cpus) {
                     Ok(()) => {
                         if let Some(again) = system::scheduling_of(pid, &comm) {
                             s = again;
                         }
                         s.set_by = "bench";
                     }
-                    Err(e) => warnings.push(format!("cannot set SCHED_FIFO on {comm}: {e}")),
+                    Err(e) => warnings.push(format!("cannot set {} on {comm}: {e}", policy.sched_name())),
                 }
             }
         }
@@ -621,7 +743,18 @@ fn check_scheduling(launcher_pid: u32, scheduling: &Scheduling, warnings: &mut V
     out
 }
 
-type Measured = (StageCollector, Option<String>, Vec<ProcessScheduling>, Vec<CpuUse>, Option<StealSummary>);
+/// What [`measure`] recorded.
+struct Measured {
+    collector: StageCollector,
+    ended_early: Option<String>,
+    processes: Vec<ProcessScheduling>,
+    cpu: Vec<CpuUse>,
+    steal: Option<StealSummary>,
+    /// The group's heartbeat counters over the run (for the miss causes).
+    counters: CounterLog,
+    /// When the measurement began (CLOCK_MONOTONIC ns).
+    measured_from_ns: u64,
+}
 
 fn measure(
     args: &LatencyArgs,
@@ -658,6 +791,7 @@ fn measure(
                 .get("mapper")
                 .map(|&p| [("bench".to_string(), p)].into_iter().collect())
                 .unwrap_or_default(),
+            policy: rt.policy,
             lock_memory: true,
         };
         let got = tilt3d_common::realtime::apply("bench", &mine);
@@ -675,10 +809,13 @@ fn measure(
     if steal.is_none() {
         warnings.push("/proc/stat has no steal time: missed deadlines cannot be set against the VM's".into());
     }
+    let heartbeats = ipc.consumer::<Heartbeat>(services::HEARTBEAT)?;
+    let mut counters = CounterLog::default();
     let mut alive = |_: &StageCollector| {
         if let Some(log) = steal.as_mut() {
             log.sample(monotonic_ns());
         }
+        let _ = heartbeats.drain(|hb| counters.record(name_str(&hb.role), hb.stamp_ns, hb.counters()));
         if matches!(launcher.try_wait(), Ok(Some(_))) {
             return Tick::Stop("tilt3d-launch exited".into());
         }
@@ -706,7 +843,15 @@ fn measure(
         }
     }
     if ended_early.is_some() {
-        return Ok((probe, ended_early, processes, Vec::new(), None));
+        return Ok(Measured {
+            collector: probe,
+            ended_early,
+            processes,
+            cpu: Vec::new(),
+            steal: None,
+            counters,
+            measured_from_ns: monotonic_ns(),
+        });
     }
 
     // 2. Warm-up, then the measurement: only messages stamped after the
@@ -759,12 +904,13 @@ fn measure(
     let steal = steal.map(|mut log| {
         log.sample(monotonic_ns());
         let nproc = std::thread::available_parallelism().map_or(1, usize::from);
-        log.summary(cpu_start.0, cpu_stop_ns.max(cpu_start.0), nproc, collector.miss_times_ns())
+        let miss_times: Vec<u64> = collector.misses().iter().map(|m| m.at_ns).collect();
+        log.summary(cpu_start.0, cpu_stop_ns.max(cpu_start.0), nproc, &miss_times)
     });
     if let Some(me) = system::scheduling_of(std::process::id(), "tilt3d-bench") {
         processes.push(me);
     }
-    Ok((collector, ended_early, processes, cpu, steal))
+    Ok(Measured { collector, ended_early, processes, cpu, steal, counters, measured_from_ns: cpu_start.0 })
 }
 
 #[cfg(test)]
@@ -783,6 +929,8 @@ mod tests {
             no_build: true,
             first_scan_timeout_s: 30.0,
             json: None,
+            policy: Policy::Fifo,
+            pinning: Pinning::Units,
         }
     }
 
@@ -796,11 +944,15 @@ mod tests {
             (LatencyArgs { warmup_seconds: -1.0, ..args() }, "--warmup-seconds"),
             (LatencyArgs { tolerance_ms: 0.0, ..args() }, "--tolerance-ms"),
             (LatencyArgs { first_scan_timeout_s: 0.5, ..args() }, "--first-scan-timeout-s"),
+            (LatencyArgs { policy: Policy::Rr, ..args() }, "--mode rt"),
+            (LatencyArgs { pinning: Pinning::None, mode: Mode::Hog, ..args() }, "--mode rt"),
         ] {
             let e = a.validated().unwrap_err();
             assert!(e.contains(key), "{e}");
         }
         assert!(LatencyArgs { warmup_seconds: 0.0, ..args() }.validated().is_ok());
+        let rt = LatencyArgs { mode: Mode::Rt, policy: Policy::Rr, pinning: Pinning::None, ..args() };
+        assert!(rt.validated().is_ok());
     }
 
     #[test]
@@ -817,6 +969,8 @@ mod tests {
                 tolerance_ms: 5.0,
                 motion: "still",
                 hog: Some("stress-ng --cpu 2".into()),
+                policy: Some(Policy::Fifo),
+                pinning: Some(Pinning::Units),
             },
             group: GroupInfo {
                 run_dir: "/r".into(),
@@ -845,6 +999,15 @@ mod tests {
                 seconds_with_steal_percent: 12.0,
                 in_1s_before_each_miss_ms: vec![38.0],
             }),
+            misses_by_cause: [("host steal", 1), ("late wake-up", 0)].into_iter().collect(),
+            misses: vec![NamedMiss {
+                at_s: 12.5,
+                kind: collector::MissKind::RequestLate,
+                late_ms: 9.0,
+                steal_1s_before_ms: Some(38.0),
+                cause: MissCause::HostSteal,
+                evidence: "38 ms stolen in the second before, 9.0 ms late".into(),
+            }],
             ended_early: None,
             warnings: vec!["w1".into()],
         };
@@ -862,6 +1025,10 @@ mod tests {
         assert!(t.contains("ipc_hop_scan") && t.contains("SCHED_FIFO") && t.contains("warning: w1"), "{t}");
         assert!(t.contains("VM steal: 120 ms") && t.contains("missed deadline (ms): [38]"), "{t}");
         assert_eq!(j["steal"]["in_1s_before_each_miss_ms"][0], 38.0);
+        assert!(t.contains("missed deadlines by cause: host steal 1, late wake-up 0"), "{t}");
+        assert!(t.contains("RequestLate") && t.contains("host steal: 38 ms stolen"), "{t}");
+        assert_eq!(j["misses"][0]["cause"], "host_steal");
+        assert_eq!(j["misses_by_cause"]["host steal"], 1);
     }
 
     #[test]

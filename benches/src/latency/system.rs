@@ -7,6 +7,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use serde::Serialize;
+use tilt3d_config::RealtimePolicy;
 
 /// `comm` and parent pid of a /proc/<pid>/stat line. `comm` may contain
 /// spaces and parentheses, so it ends at the *last* `)`.
@@ -254,10 +255,14 @@ pub fn scheduling_of(pid: u32, name: &str) -> Option<ProcessScheduling> {
     }
 }
 
-/// Sets SCHED_FIFO `priority` and, when given, the CPUs on every thread of
+/// Sets `policy` at `priority` and, when given, the CPUs on every thread of
 /// `pid`, from outside, the way systemd's `CPUSchedulingPolicy=` and
 /// `CPUAffinity=` do for a deployed unit.
-pub fn set_fifo(pid: u32, priority: i32, cpus: Option<&[usize]>) -> Result<()> {
+pub fn set_realtime(pid: u32, policy: RealtimePolicy, priority: i32, cpus: Option<&[usize]>) -> Result<()> {
+    let (policy_code, policy_name) = match policy {
+        RealtimePolicy::Fifo => (libc::SCHED_FIFO, "SCHED_FIFO"),
+        RealtimePolicy::Rr => (libc::SCHED_RR, "SCHED_RR"),
+    };
     for tid in threads_of(pid) {
         let t = tid as libc::pid_t;
         // SAFETY: plain syscalls on a thread id with valid parameters.
@@ -272,8 +277,8 @@ pub fn set_fifo(pid: u32, priority: i32, cpus: Option<&[usize]>) -> Result<()> {
                 }
             }
             let param = libc::sched_param { sched_priority: priority };
-            if libc::sched_setscheduler(t, libc::SCHED_FIFO, &param) != 0 {
-                bail!("sched_setscheduler({tid}, SCHED_FIFO {priority}): {}", std::io::Error::last_os_error());
+            if libc::sched_setscheduler(t, policy_code, &param) != 0 {
+                bail!("sched_setscheduler({tid}, {policy_name} {priority}): {}", std::io::Error::last_os_error());
             }
         }
     }

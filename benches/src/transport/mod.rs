@@ -387,6 +387,7 @@ pub fn pin_self_to(cpu: usize) -> Result<()> {
         enabled: true,
         cpus: [("bench".to_string(), vec![cpu])].into_iter().collect(),
         fifo_priority: Default::default(),
+        policy: Default::default(),
         lock_memory: false,
     };
     let out = tilt3d_common::realtime::apply("bench", &cfg);

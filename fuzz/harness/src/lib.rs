@@ -45,6 +45,50 @@ pub fn telegram_stream(data: &[u8]) {
         let _ = Reply::decode(&t);
         let _ = Request::decode(&t);
     }
+    crc_fixed_telegrams(data);
+}
+
+/// Random bytes almost never pass the CRC, so by themselves they stop at the
+/// frame check and never reach the decoders of each command's payload. Here
+/// the input is a telegram's address, command and data, framed with a
+/// correct LEN and CRC (docs/lms2xx-protocol.md §1), once as the device
+/// would send it and once as the host would, through the stream decoder in
+/// two chunks and through `parse_telegram`.
+fn crc_fixed_telegrams(data: &[u8]) {
+    use tilt3d_scanner::codec::{MAX_LEN, MAX_TELEGRAM_BYTES, REPLY_ADDRESS_BIT, Reply, Request, STX, crc16};
+    use tilt3d_scanner::stream::{DecoderEvent, Direction, StreamDecoder};
+    let Some((&address, body)) = data.split_first() else { return };
+    if body.is_empty() || body.len() > MAX_LEN {
+        return;
+    }
+    let mut frame = [0u8; MAX_TELEGRAM_BYTES];
+    for (direction, adr) in
+        [(Direction::FromDevice, address | REPLY_ADDRESS_BIT), (Direction::FromHost, address & !REPLY_ADDRESS_BIT)]
+    {
+        let n = body.len() + 6;
+        frame[0] = STX;
+        frame[1] = adr;
+        frame[2..4].copy_from_slice(&(body.len() as u16).to_le_bytes());
+        frame[4..4 + body.len()].copy_from_slice(body);
+        let crc = crc16(&frame[..n - 2]);
+        frame[n - 2..n].copy_from_slice(&crc.to_le_bytes());
+        let bytes = &frame[..n];
+        if let Ok(t) = tilt3d_scanner::codec::parse_telegram(bytes) {
+            let _ = Reply::decode(&t);
+            let _ = Request::decode(&t);
+        }
+        let mut d = StreamDecoder::new(direction);
+        let (a, b) = bytes.split_at(n / 2);
+        for chunk in [a, b] {
+            let mut input = chunk;
+            while let Some(ev) = d.decode(&mut input) {
+                if let DecoderEvent::Telegram(t) = ev {
+                    let _ = Reply::decode(&t);
+                    let _ = Request::decode(&t);
+                }
+            }
+        }
+    }
 }
 
 /// The map checkpoint reader.

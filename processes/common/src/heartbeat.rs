@@ -35,7 +35,7 @@ impl HeartbeatPublisher {
     }
 
     /// Publishes if a period has passed since the last one. `counters` are
-    /// (name, value) pairs; names beyond 24 bytes and counters beyond 16 are cut.
+    /// (name, value) pairs; names beyond 24 bytes and counters beyond `HEARTBEAT_COUNTERS` are cut.
     pub fn tick(&mut self, counters: &[(&str, u64)]) -> Result<bool, IpcError> {
         let now = monotonic_ns();
         if now < self.next_due_ns {

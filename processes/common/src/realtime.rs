@@ -1,9 +1,9 @@
 //! Real-time settings (`[realtime]` in the robot config, on by default): CPU
-//! affinity, SCHED_FIFO and locked memory. Not having the permission is one
+//! affinity, SCHED_FIFO (or SCHED_RR) and locked memory. Not having the permission is one
 //! warning, not a failure: the process runs at SCHED_OTHER, just without the
 //! guarantee.
 
-use tilt3d_config::RealtimeConfig;
+use tilt3d_config::{RealtimeConfig, RealtimePolicy};
 
 /// What [`apply`] managed to set.
 #[derive(Debug, Default, Clone, PartialEq, Eq)]
@@ -40,12 +40,16 @@ pub fn apply(role: &str, cfg: &RealtimeConfig) -> RealtimeOutcome {
     }
     if let Some(&prio) = cfg.fifo_priority.get(role) {
         let param = libc::sched_param { sched_priority: prio };
+        let policy = match cfg.policy {
+            RealtimePolicy::Fifo => libc::SCHED_FIFO,
+            RealtimePolicy::Rr => libc::SCHED_RR,
+        };
         // SAFETY: valid sched_param for the calling process.
-        let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+        let rc = unsafe { libc::sched_setscheduler(0, policy, &param) };
         if rc == 0 {
             out.fifo_priority = Some(prio);
         } else {
-            refused.push(format!("SCHED_FIFO {prio} ({})", std::io::Error::last_os_error()));
+            refused.push(format!("{} {prio} ({})", cfg.policy.sched_name(), std::io::Error::last_os_error()));
         }
     }
     if cfg.lock_memory {

@@ -23,7 +23,7 @@ pub use mapping::{
     GridConfig, MapperConfig, SigmaPolicy, SmoothingConfig,
 };
 pub use mount::MountConfig;
-pub use process::{IpcConfig, LogConfig, PoseConfig, RealtimeConfig};
+pub use process::{IpcConfig, LogConfig, PoseConfig, RealtimeConfig, RealtimePolicy};
 pub use scanner::{AcquisitionMode, ScannerConfig, ScannerUnit};
 pub use turntable::{TurntableConfig, TurntableLimits, TurntableSegment};
 pub use validate::{ConfigError, Validate, Violations};
@@ -148,6 +148,16 @@ mod tests {
         assert!(err.contains("v_targte"), "{err}");
         assert!(err.contains("robot.toml"), "{err}");
         assert!(err.contains("line 3"), "{err}");
+    }
+
+    #[test]
+    fn realtime_policy_is_fifo_or_rr() {
+        let c = RobotConfig::from_toml_str("[realtime]\npolicy = \"rr\"\n", "robot.toml").unwrap();
+        assert_eq!(c.realtime.policy, RealtimePolicy::Rr);
+        assert_eq!(RobotConfig::default().realtime.policy, RealtimePolicy::Fifo);
+        let err =
+            RobotConfig::from_toml_str("[realtime]\npolicy = \"deadline\"\n", "robot.toml").unwrap_err().to_string();
+        assert!(err.contains("policy") && err.contains("line 2"), "{err}");
     }
 
     #[test]

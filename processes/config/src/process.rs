@@ -77,12 +77,38 @@ pub struct RealtimeConfig {
     /// default: an unpinned process moves to the other core when the host
     /// stalls one; README "Performance").
     pub cpus: std::collections::BTreeMap<String, Vec<usize>>,
-    /// SCHED_FIFO priority per role (1..99); absent = SCHED_OTHER. The
-    /// defaults follow deploy/systemd; `sim` (the simulator standing in for
-    /// the hardware, which is never starved of CPU) sits above them all.
+    /// Real-time priority per role (1..99) under `policy`; absent =
+    /// SCHED_OTHER. The defaults follow deploy/systemd; `sim` (the simulator
+    /// standing in for the hardware, which is never starved of CPU) sits
+    /// above them all.
     pub fifo_priority: std::collections::BTreeMap<String, i32>,
+    /// The real-time policy of those priorities: `"fifo"` (the default, as
+    /// deploy/systemd) or `"rr"` (round-robin among equal priorities; with
+    /// one priority per role the two differ only in a process's time slice).
+    pub policy: RealtimePolicy,
     /// Lock all memory (`mlockall`) and pre-fault the buffers.
     pub lock_memory: bool,
+}
+
+/// A real-time scheduling policy (sched(7)).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RealtimePolicy {
+    /// SCHED_FIFO: runs until it blocks or a higher priority wakes.
+    #[default]
+    Fifo,
+    /// SCHED_RR: as FIFO, but shares its priority level in time slices.
+    Rr,
+}
+
+impl RealtimePolicy {
+    /// Its name in sched(7).
+    pub fn sched_name(self) -> &'static str {
+        match self {
+            Self::Fifo => "SCHED_FIFO",
+            Self::Rr => "SCHED_RR",
+        }
+    }
 }
 
 /// SCHED_FIFO priorities of the deployed units (deploy/systemd) and of the simulator.
@@ -95,6 +121,7 @@ impl Default for RealtimeConfig {
             enabled: true,
             cpus: Default::default(),
             fifo_priority: DEFAULT_FIFO_PRIORITIES.iter().map(|&(r, p)| (r.to_string(), p)).collect(),
+            policy: RealtimePolicy::Fifo,
             lock_memory: true,
         }
     }
@@ -103,7 +130,13 @@ impl Default for RealtimeConfig {
 impl RealtimeConfig {
     /// Everything at SCHED_OTHER, unpinned, memory unlocked.
     pub fn disabled() -> Self {
-        Self { enabled: false, cpus: Default::default(), fifo_priority: Default::default(), lock_memory: false }
+        Self {
+            enabled: false,
+            cpus: Default::default(),
+            fifo_priority: Default::default(),
+            policy: RealtimePolicy::Fifo,
+            lock_memory: false,
+        }
     }
 }
 

@@ -5,7 +5,9 @@
 //! the scanner at −45° over a floor with boxes (σ = 1 cm range noise, 0.1 %
 //! pulse noise). Target: median ≤ 50 µs, the same within 10 % whether the map
 //! holds only the working area ("1 m²") or chunks spread over a 1 km × 1 km
-//! extent ("1 km²"), and in degraded mode.
+//! extent ("1 km²"), and in degraded mode. `edge_aware_1m2` is the same
+//! path with `[filter] kind = "edge-aware"` instead of the DAF: the filter's
+//! cost is its difference to `explored_1m2` in the same run.
 
 #[path = "../tests/common/mod.rs"]
 mod common;
@@ -14,11 +16,13 @@ use std::hint::black_box;
 
 use common::steady::{LOOP_SCANS, Steady};
 use criterion::{Criterion, criterion_group, criterion_main};
-use tilt3d_config::RobotConfig;
+use tilt3d_config::{FilterKind, RobotConfig};
 use tilt3d_mapper::Mapper;
 
-fn warmed(spread_km: bool) -> (Mapper, Steady) {
-    let mut m = Mapper::new(&RobotConfig::default()).unwrap();
+fn warmed(spread_km: bool, filter: FilterKind) -> (Mapper, Steady) {
+    let mut cfg = RobotConfig::default();
+    cfg.filter.kind = filter;
+    let mut m = Mapper::new(&cfg).unwrap();
     if spread_km {
         // 21 × 21 chunks on a 50 m lattice across 1 km × 1 km (each with a
         // few known cells), so the chunk index holds a large map's entries.
@@ -54,18 +58,25 @@ fn cpu_per_scan_us(m: &mut Mapper, s: &mut Steady) -> Option<f64> {
 }
 
 fn per_scan(c: &mut Criterion) {
-    for (name, spread) in [("explored_1m2", false), ("explored_1km2", true)] {
-        let (mut m, mut s) = warmed(spread);
+    for (name, spread, filter) in [
+        ("explored_1m2", false, FilterKind::Daf),
+        ("explored_1km2", true, FilterKind::Daf),
+        ("edge_aware_1m2", false, FilterKind::EdgeAware),
+    ] {
+        let (mut m, mut s) = warmed(spread, filter);
         if let Some(us) = cpu_per_scan_us(&mut m, &mut s) {
             eprintln!("{name}: {us:.1} µs CPU per scan (mean of 1000, {} chunks)", m.grid().chunk_count());
         }
     }
     let mut g = c.benchmark_group("per_scan");
     g.sample_size(60);
-    for (name, spread, degraded) in
-        [("explored_1m2", false, false), ("explored_1km2", true, false), ("degraded_1m2", false, true)]
-    {
-        let (mut m, mut s) = warmed(spread);
+    for (name, spread, degraded, filter) in [
+        ("explored_1m2", false, false, FilterKind::Daf),
+        ("explored_1km2", true, false, FilterKind::Daf),
+        ("degraded_1m2", false, true, FilterKind::Daf),
+        ("edge_aware_1m2", false, false, FilterKind::EdgeAware),
+    ] {
+        let (mut m, mut s) = warmed(spread, filter);
         m.set_degraded(degraded);
         eprintln!("{name}: {} chunks ({} MB)", m.grid().chunk_count(), m.grid().chunk_bytes() / 1_000_000);
         g.bench_function(name, |b| {

@@ -15,6 +15,11 @@
 //!   the block with `77` + `20 25` (the EEPROM has limited write cycles);
 //!   finally `20 24` if continuous mode is configured.
 //! - **Query cycle** (docs/system.md §1): every `cycle_ms` (40 ms) `30 01` → B0.
+//!   When the next request falls due while the last reply is still
+//!   arriving but the line has carried it whole (an adapter holding its
+//!   tail, a reader woken late: `clock::ArrivalLog`), the request goes out
+//!   on time and the tail is read after it; the scanner is idle on its
+//!   line then, so the request is no different from one sent later.
 //! - **Requests** (§2 recommendation): flush input, send the frame, wait
 //!   `ack_timeout_ms` for 0x06 (NAK or silence → resend, `retries` tries),
 //!   then the reply with a per-command timeout; unrelated telegrams are
@@ -48,7 +53,7 @@ use serialport::{ClearBuffer, SerialPort, TTYPort};
 use tilt3d_config::{AcquisitionMode, ScannerConfig, ScannerUnit, Validate, Violations};
 use tilt3d_shared_types::{LMS_REVOLUTION_NS, ScanPacket};
 
-use crate::clock::{monotonic_ns, scan_span_ns, sleep_until_ns, stamp_scan, transfer_time_ns};
+use crate::clock::{ArrivalLog, monotonic_ns, scan_span_ns, sleep_until_ns, stamp_scan, transfer_time_ns};
 use crate::codec::{
     Baud, CONFIG_BLOCK_BYTES, DEFAULT_LMS_ADDRESS, DEFAULT_PASSWORD, MAX_TELEGRAM_BYTES, MeasuringMode, ModeSwitch,
     ModeSwitchResult, Reply, Request, ScanGeometry, StatusByte, ValueUnit, config_offset, parse_telegram, response,
@@ -65,6 +70,9 @@ const CONFIG_WRITE_TIMEOUT_NS: u64 = 15_000_000_000;
 /// (STB sleeps 250 ms, MRPT 500 ms; the device answers at once, a short
 /// settle keeps re-initialisation under a second).
 const BAUD_SETTLE: Duration = Duration::from_millis(20);
+/// A request goes out early only this long after the wire has carried the
+/// last reply whole: the scanner's transmitter is idle by then for certain.
+const EARLY_REQUEST_GUARD_NS: u64 = 1_000_000;
 /// Longest single wait inside `next_scan` while idle, so that `run` sees
 /// its stop flag promptly.
 const IDLE_SLICE_NS: u64 = 100_000_000;
@@ -106,11 +114,14 @@ pub struct ScannerCounters {
     /// Query cycles that slipped: a reply ended after the next request was
     /// due (the 40 ms deadline missed at the scanner).
     pub cycle_slips: u64,
+    /// Requests sent on time while the last reply's tail was still on its
+    /// way to us (its bytes had all left the scanner).
+    pub early_requests: u64,
 }
 
 impl ScannerCounters {
     /// Every counter with its heartbeat name (at most `HEARTBEAT_COUNTERS`).
-    pub fn named(&self) -> [(&'static str, u64); 17] {
+    pub fn named(&self) -> [(&'static str, u64); 18] {
         [
             ("scans", self.scans),
             ("requests", self.requests),
@@ -129,6 +140,7 @@ impl ScannerCounters {
             ("init_failures", self.init_failures),
             ("noise_bytes", self.noise_bytes),
             ("cycle_slips", self.cycle_slips),
+            ("early_requests", self.early_requests),
         ]
     }
 }
@@ -204,6 +216,25 @@ pub enum RunEvent<'a> {
     },
 }
 
+/// A request sent during the previous reply's wait ([`Lms291Driver::send_early`]).
+#[derive(Debug, Clone, Copy)]
+struct EarlyRequest {
+    planned_ns: u64,
+    sent_ns: u64,
+    /// Stream position when it was sent: the device's answer to it comes
+    /// after this.
+    sent_pos: u64,
+}
+
+/// Whether a reply's wait may send the next query-cycle request when due.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum NextRequest {
+    /// Not a query-cycle request: nothing follows it on a schedule.
+    None,
+    /// A scan request of the query cycle: the next one may go out early.
+    MaySendEarly,
+}
+
 /// What initialisation established.
 #[derive(Debug, Clone, Copy)]
 struct Session {
@@ -239,10 +270,17 @@ pub struct Lms291Driver {
     rx: [u8; 1024],
     rx_pos: usize,
     rx_len: usize,
+    /// When the last read returned.
     rx_stamp_ns: u64,
+    /// The reads by stream position, for the wire-time envelope.
+    arrivals: ArrivalLog,
     reply: [u8; MAX_TELEGRAM_BYTES],
     reply_len: usize,
+    /// When the read that completed `reply` returned.
     reply_stamp_ns: u64,
+    /// When `reply`'s last byte left the wire, by the envelope (the
+    /// timestamp model's `t_last_byte`).
+    reply_wire_end_ns: u64,
     session: Option<Session>,
     /// The rate both ends are at now (what the timestamp model uses).
     line_baud: Baud,
@@ -256,6 +294,8 @@ pub struct Lms291Driver {
     request_sent_ns: u64,
     /// When the query schedule wanted that request out.
     request_planned_ns: u64,
+    /// The next request, already sent while the last reply's tail arrived.
+    early_request: Option<EarlyRequest>,
 }
 
 impl Lms291Driver {
@@ -289,9 +329,11 @@ impl Lms291Driver {
             rx_pos: 0,
             rx_len: 0,
             rx_stamp_ns: 0,
+            arrivals: ArrivalLog::default(),
             reply: [0; MAX_TELEGRAM_BYTES],
             reply_len: 0,
             reply_stamp_ns: 0,
+            reply_wire_end_ns: 0,
             session: None,
             line_baud: Baud::B9600,
             counters: ScannerCounters::default(),
@@ -301,6 +343,7 @@ impl Lms291Driver {
             schedule,
             request_sent_ns: 0,
             request_planned_ns: 0,
+            early_request: None,
         })
     }
 
@@ -368,6 +411,7 @@ impl Lms291Driver {
         stamp_scan(
             out,
             self.reply_stamp_ns,
+            self.reply_wire_end_ns,
             self.reply_len,
             session.baud.bits_per_second(),
             u64::from(self.cfg.response_latency_us) * 1000,
@@ -451,9 +495,7 @@ impl Lms291Driver {
     fn drop_session(&mut self, delay_ms: u32) {
         self.session = None;
         self.port = None;
-        self.decoder.reset();
-        self.rx_pos = 0;
-        self.rx_len = 0;
+        self.forget_input();
         self.next_attempt_ns = monotonic_ns() + u64::from(delay_ms) * 1_000_000;
     }
 
@@ -511,9 +553,7 @@ impl Lms291Driver {
         }
         self.port = Some(port);
         self.line_baud = Baud::B9600;
-        self.decoder.reset();
-        self.rx_pos = 0;
-        self.rx_len = 0;
+        self.forget_input();
 
         // 1. Find the device: power-on rate first, then the configured one, then the rest.
         let order = [Baud::B9600, self.target_baud, Baud::B38400, Baud::B19200, Baud::B500000];
@@ -692,19 +732,21 @@ impl Lms291Driver {
     fn queried_scan(&mut self, session: Session) -> Result<(), DriverError> {
         // Fixed rate, phase-locked to the mirror; after a reply that overran
         // the cycle, the next request goes out at once (no burst to catch up).
-        let planned = self.schedule.request_at(monotonic_ns());
-        sleep_until_ns(planned);
-        // The cycle's grid is the plan, not the write: oversleeping must not
-        // stretch the 40 ms.
-        self.schedule.sent(planned);
-        self.request_planned_ns = planned;
+        if self.early_request.is_none() {
+            let planned = self.schedule.request_at(monotonic_ns());
+            sleep_until_ns(planned);
+            // The cycle's grid is the plan, not the write: oversleeping must not
+            // stretch the 40 ms.
+            self.schedule.sent(planned);
+            self.request_planned_ns = planned;
+        }
         let g = session.format.geometry;
         // Worst case: a full scan period until the next scan completes, then its transfer.
         let b0_bytes = 2 * g.value_count() + 9;
         let timeout = u64::from(self.cfg.reply_timeout_ms) * 1_000_000
             + scan_span_ns(g)
             + transfer_time_ns(b0_bytes, session.baud.bits_per_second());
-        self.transact(&Request::RequestScan, timeout, self.cfg.retries)
+        self.transact_then(&Request::RequestScan, timeout, self.cfg.retries, NextRequest::MaySendEarly)
     }
 
     fn streamed_scan(&mut self, session: Session) -> Result<(), DriverError> {
@@ -730,6 +772,20 @@ impl Lms291Driver {
     /// to corruption is re-requested at once and may use up `2 · tries`, as
     /// it proves the device is alive.
     fn transact(&mut self, req: &Request<'_>, reply_timeout_ns: u64, tries: u32) -> Result<(), DriverError> {
+        self.transact_then(req, reply_timeout_ns, tries, NextRequest::None)
+    }
+
+    /// [`Self::transact`]; with [`NextRequest::MaySendEarly`] the reply's
+    /// wait also sends the next request of the query cycle when it falls due
+    /// ([`Self::send_early`]), and a request sent so by the last call is
+    /// taken as this one's first try.
+    fn transact_then(
+        &mut self,
+        req: &Request<'_>,
+        reply_timeout_ns: u64,
+        tries: u32,
+        next: NextRequest,
+    ) -> Result<(), DriverError> {
         let frame = req
             .frame(DEFAULT_LMS_ADDRESS)
             .map_err(|e| DriverError::BadReply { command: req.command(), message: e.to_string() })?;
@@ -739,17 +795,23 @@ impl Lms291Driver {
         let mut silent = 0;
         let mut garbled = 0;
         let mut last: Option<DriverError> = None;
+        let mut already_sent = self.early_request.take().filter(|_| next == NextRequest::MaySendEarly);
         while silent < tries && garbled < 2 * tries {
-            // Stale bytes belong to nobody (STB flushes before each send).
-            if let Some(p) = self.port.as_mut() {
-                let _ = p.clear(ClearBuffer::Input);
+            if let Some(early) = already_sent.take() {
+                // Sent while the last reply's tail arrived: what follows that
+                // tail (this request's ACK) is kept.
+                self.request_planned_ns = early.planned_ns;
+                self.request_sent_ns = early.sent_ns;
+            } else {
+                // Stale bytes belong to nobody (STB flushes before each send).
+                if let Some(p) = self.port.as_mut() {
+                    let _ = p.clear(ClearBuffer::Input);
+                }
+                self.forget_input();
+                self.write(frame.as_bytes())?;
+                self.request_sent_ns = monotonic_ns();
+                self.counters.requests += 1;
             }
-            self.decoder.reset();
-            self.rx_pos = 0;
-            self.rx_len = 0;
-            self.write(frame.as_bytes())?;
-            self.request_sent_ns = monotonic_ns();
-            self.counters.requests += 1;
 
             // ACK phase.
             self.decoder.set_ack_wanted(true);
@@ -796,8 +858,15 @@ impl Lms291Driver {
 
             // Reply phase.
             let deadline = monotonic_ns() + reply_timeout_ns;
+            let mut early_at = match next {
+                NextRequest::MaySendEarly => self.schedule.next_request_ns(),
+                NextRequest::None => None,
+            };
             loop {
-                match self.next_event(deadline)? {
+                match self.next_event(early_at.map_or(deadline, |t| t.min(deadline)))? {
+                    Ev::Timeout if monotonic_ns() < deadline => {
+                        early_at = self.send_early(frame.as_bytes(), expected)?;
+                    }
                     Ev::Telegram { command: c } if c == expected => return Ok(()),
                     Ev::Telegram { command: response::INCORRECT_COMMAND } => {
                         return Err(self.refused(command, "92 incorrect command"));
@@ -808,10 +877,21 @@ impl Lms291Driver {
                         tracing::debug!(command, ?cause, "reply lost; asking again");
                         last = Some(DriverError::Corrupt { command, cause, tries: garbled + 1 });
                         garbled += 1;
+                        // A request sent early is the new try: its ACK and
+                        // reply follow in the stream after it. What came
+                        // before is the lost reply's (its data may hold 06
+                        // or 15 bytes): only the newer bytes are searched again.
+                        already_sent = self.early_request.take();
+                        if let Some(early) = already_sent {
+                            let unread = (self.rx_len - self.rx_pos) as u64;
+                            let decoded_to = self.arrivals.position() - unread;
+                            self.decoder.keep_last(decoded_to.saturating_sub(early.sent_pos) as usize);
+                        }
                         break;
                     }
                     Ev::Rejected(_) => {}
                     Ev::Timeout => {
+                        self.early_request = None;
                         self.counters.reply_timeouts += 1;
                         tracing::debug!(command, "reply timeout");
                         last = Some(DriverError::ReplyTimeout { command, expected, tries });
@@ -822,6 +902,52 @@ impl Lms291Driver {
             }
         }
         Err(last.unwrap_or(DriverError::AckTimeout { command, tries }))
+    }
+
+    /// The next query-cycle request is due while `expected` is still
+    /// arriving: sends it (`frame`) if the wire has carried that reply whole
+    /// by the envelope (`clock::ArrivalLog`), so that a tail an adapter
+    /// holds, or a read woken late, does not push the cycle back. Returns
+    /// when to look again, `None` when the reply's wait should just go on:
+    /// the request went out, or nothing of the reply has arrived (the
+    /// scanner may still be sending it, or not have begun).
+    fn send_early(&mut self, frame: &[u8], expected: u8) -> Result<Option<u64>, DriverError> {
+        if self.early_request.is_some() {
+            return Ok(None);
+        }
+        let Some(planned) = self.schedule.next_request_ns() else { return Ok(None) };
+        let now = monotonic_ns();
+        if now < planned {
+            return Ok(Some(planned));
+        }
+        let Some(p) = self.decoder.partial_telegram().filter(|p| p.command == expected) else { return Ok(None) };
+        let unread = (self.rx_len - self.rx_pos) as u64;
+        let end = (self.arrivals.position() - unread - p.held as u64) + p.declared as u64;
+        let Some(wire_end) = self.arrivals.wire_end_ns(end, p.declared, self.line_baud.bits_per_second()) else {
+            return Ok(None);
+        };
+        let free_at = wire_end + EARLY_REQUEST_GUARD_NS;
+        if now < free_at {
+            return Ok(Some(free_at));
+        }
+        self.write(frame)?;
+        let sent_ns = monotonic_ns();
+        self.schedule.sent(planned);
+        let sent_pos = self.arrivals.position() - unread;
+        self.early_request = Some(EarlyRequest { planned_ns: planned, sent_ns, sent_pos });
+        self.counters.requests += 1;
+        self.counters.early_requests += 1;
+        Ok(None)
+    }
+
+    /// Forgets every received byte not yet decoded (the port was flushed,
+    /// reopened or closed), and a request sent early with them.
+    fn forget_input(&mut self) {
+        self.decoder.reset();
+        self.rx_pos = 0;
+        self.rx_len = 0;
+        self.arrivals.forget();
+        self.early_request = None;
     }
 
     fn refused(&mut self, command: u8, reason: &str) -> DriverError {
@@ -869,6 +995,12 @@ impl Lms291Driver {
             if let Some(ev) = out {
                 if matches!(ev, Ev::Telegram { .. }) {
                     self.reply_stamp_ns = self.rx_stamp_ns;
+                    // The telegram ends where the decoder stopped taking bytes.
+                    let end = self.arrivals.position() - (self.rx_len - self.rx_pos) as u64;
+                    self.reply_wire_end_ns = self
+                        .arrivals
+                        .wire_end_ns(end, self.reply_len, self.line_baud.bits_per_second())
+                        .map_or(self.rx_stamp_ns, |t| t.min(self.rx_stamp_ns));
                 }
                 return Ok(ev);
             }
@@ -904,6 +1036,7 @@ impl Lms291Driver {
                 Ok(0) => return Err(DriverError::Io("end of file on the serial port".into())),
                 Ok(n) => {
                     self.rx_stamp_ns = monotonic_ns();
+                    self.arrivals.record(n, self.rx_stamp_ns);
                     self.rx_pos = 0;
                     self.rx_len = n;
                 }

@@ -127,6 +127,11 @@ impl QuerySchedule {
         }
     }
 
+    /// When the next request is planned, once one has been sent.
+    pub fn next_request_ns(&self) -> Option<u64> {
+        self.next_request_ns
+    }
+
     /// The request went out at `sent_ns`.
     pub fn sent(&mut self, sent_ns: u64) {
         self.next_request_ns = Some(sent_ns + self.cycle_ns);

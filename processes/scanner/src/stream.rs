@@ -52,6 +52,16 @@ pub enum DecoderEvent<'a> {
     Rejected(RejectCause),
 }
 
+/// What [`StreamDecoder::partial_telegram`] knows of a telegram still arriving.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PartialTelegram {
+    pub command: u8,
+    /// Bytes of it held so far.
+    pub held: usize,
+    /// Its whole length by its LEN field, STX to CRC.
+    pub declared: usize,
+}
+
 /// Running totals since creation (or [`StreamDecoder::reset_stats`]).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct DecoderStats {
@@ -128,6 +138,38 @@ impl StreamDecoder {
     /// Whether a candidate telegram is partly received.
     pub fn has_partial(&self) -> bool {
         self.buffered() > 0
+    }
+
+    /// Forgets every held byte but the last `n`, which are searched again
+    /// from their first (counted as noise, the rest). For a caller that
+    /// knows where the bytes that still matter begin: after a request sent
+    /// while a reply was arriving, only what came after it holds its ACK.
+    pub fn keep_last(&mut self, n: usize) {
+        self.release_emitted();
+        let held = self.tail - self.head;
+        let dropped = held.saturating_sub(n);
+        self.head += dropped;
+        self.stats.noise_bytes += dropped as u64;
+        if self.head == self.tail {
+            self.head = 0;
+            self.tail = 0;
+        }
+    }
+
+    /// A candidate telegram partly received whose header is in: its
+    /// command, the bytes held and the bytes its LEN declares (frame
+    /// included). Not yet CRC-checked: a prediction, not a telegram.
+    pub fn partial_telegram(&self) -> Option<PartialTelegram> {
+        let held = &self.buf[self.head + self.emitted..self.tail];
+        if held.len() < 5 || held[0] != STX {
+            return None;
+        }
+        let len = usize::from(u16::from_le_bytes([held[2], held[3]]));
+        (self.min_len()..=MAX_LEN).contains(&len).then_some(PartialTelegram {
+            command: held[4],
+            held: held.len(),
+            declared: len + FRAME_OVERHEAD,
+        })
     }
 
     fn release_emitted(&mut self) {
@@ -353,6 +395,45 @@ mod tests {
         let (tg, rej, _) = run(&mut d, &chunks);
         assert_eq!(tg, vec![t.clone()]);
         assert!(rej.is_empty());
+    }
+
+    #[test]
+    fn keep_last_searches_only_the_newest_bytes_again() {
+        // A B0 that lost a byte swallows the ACK and the next A0 that follow it.
+        let mut dead = a0();
+        dead[2] = 0x20; // LEN 32: waits for more than the stream brings
+        let mut stream = dead.clone();
+        stream.push(ACK);
+        stream.extend(a0());
+        let mut d = StreamDecoder::new(Direction::FromDevice);
+        d.set_ack_wanted(true);
+        let mut input: &[u8] = &stream;
+        assert!(d.decode(&mut input).is_none(), "all swallowed by the dead candidate");
+        assert!(d.has_partial());
+        // Only the ACK and the A0 came after the caller's request.
+        d.keep_last(1 + a0().len());
+        let mut input: &[u8] = &[];
+        assert_eq!(d.decode(&mut input), Some(DecoderEvent::Ack));
+        assert!(matches!(d.decode(&mut input), Some(DecoderEvent::Telegram(t)) if t.bytes() == a0().as_slice()));
+        assert_eq!(d.stats().noise_bytes, dead.len() as u64);
+    }
+
+    #[test]
+    fn a_partial_telegram_tells_its_command_and_declared_length() {
+        let t = a0();
+        let mut d = StreamDecoder::new(Direction::FromDevice);
+        // Until CMD is in, nothing is claimed.
+        let mut input: &[u8] = &t[..4];
+        assert!(d.decode(&mut input).is_none());
+        assert_eq!(d.partial_telegram(), None);
+        let mut input: &[u8] = &t[4..t.len() - 1];
+        assert!(d.decode(&mut input).is_none());
+        let p = d.partial_telegram().unwrap();
+        assert_eq!((p.command, p.held, p.declared), (t[4], t.len() - 1, t.len()));
+        // Complete: emitted, nothing partial any more.
+        let mut input: &[u8] = &t[t.len() - 1..];
+        assert!(matches!(d.decode(&mut input), Some(DecoderEvent::Telegram(_))));
+        assert_eq!(d.partial_telegram(), None);
     }
 
     #[test]

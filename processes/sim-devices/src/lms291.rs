@@ -317,11 +317,21 @@ pub struct DeviceStats {
     pub power_ons: u64,
     /// Host bytes garbled by a line-speed mismatch.
     pub mismatched_bytes: u64,
+    /// Times the device's own thread woke more than [`DEVICE_LATE_NS`] after
+    /// its next byte or scan was due: the stand-in for hardware was starved
+    /// (its bytes reach the host late, which no real LMS291 does).
+    pub late_wakeups: u64,
+    /// The latest such wake-up, µs.
+    pub max_wake_late_us: u64,
 }
+
+/// A device wake-up later than this counts in [`DeviceStats::late_wakeups`]:
+/// twice the line model's write quantum (~1 ms of line time per write).
+pub const DEVICE_LATE_NS: u64 = 2_000_000;
 
 impl DeviceStats {
     /// The counters by name, as the simulator's heartbeat carries them.
-    pub fn counters(&self) -> [(&'static str, u64); 12] {
+    pub fn counters(&self) -> [(&'static str, u64); 14] {
         [
             ("lms_requests", self.requests),
             ("lms_scans_sent", self.scans_sent),
@@ -335,6 +345,8 @@ impl DeviceStats {
             ("lms_bytes_corrupted", self.bytes_corrupted),
             ("lms_crc_corruptions", self.crc_corruptions),
             ("lms_naks_sent", self.naks_sent),
+            ("lms_late_wakeups", self.late_wakeups),
+            ("lms_max_wake_late_us", self.max_wake_late_us),
         ]
     }
 }
@@ -345,7 +357,8 @@ impl std::fmt::Display for DeviceStats {
             f,
             "{} requests, {} scans sent ({} skipped: line busy), {} bytes on the wire, \
              {} lost to host overruns in {} episodes (largest host backlog {} B), \
-             {} pty refusals retried, {} bytes dropped and {} corrupted by injected faults, {} CRCs corrupted",
+             {} pty refusals retried, {} bytes dropped and {} corrupted by injected faults, {} CRCs corrupted, \
+             {} late wake-ups of the device (latest {} µs)",
             self.requests,
             self.scans_sent,
             self.scans_skipped,
@@ -356,7 +369,9 @@ impl std::fmt::Display for DeviceStats {
             self.pty_refusals,
             self.bytes_dropped,
             self.bytes_corrupted,
-            self.crc_corruptions
+            self.crc_corruptions,
+            self.late_wakeups,
+            self.max_wake_late_us
         )
     }
 }
@@ -737,10 +752,22 @@ impl Device {
                 self.time_work(now);
             }
             self.flush_line(now);
-            let wait_ns = self.next_due_ns(now).saturating_sub(monotonic_ns()).min(5_000_000);
+            let due = self.next_due_ns(now);
+            let idle_cap = monotonic_ns() + 5_000_000;
+            let wait_ns = due.saturating_sub(monotonic_ns()).min(5_000_000);
             let Some(pty) = self.pty.as_mut() else { continue };
             let _ = pty.master.set_timeout(Duration::from_nanos(wait_ns));
-            match pty.master.read(&mut rx) {
+            let read = pty.master.read(&mut rx);
+            if due < idle_cap {
+                // Work was due at `due`: how late this thread got to it.
+                let late = monotonic_ns().saturating_sub(due);
+                if late > DEVICE_LATE_NS {
+                    let mut st = lock(&self.shared.stats);
+                    st.late_wakeups += 1;
+                    st.max_wake_late_us = st.max_wake_late_us.max(late / 1000);
+                }
+            }
+            match read {
                 Ok(0) => {}
                 Ok(n) => {
                     let t = monotonic_ns();

@@ -309,7 +309,7 @@ pub fn run_offline(scenario: &Scenario, opts: &OfflineOptions) -> Result<Offline
         if decoded {
             counts.scans_decoded += 1;
             packet.seq = k;
-            stamp_scan(&mut packet, host_rx, len, LINK_BAUD, 0);
+            stamp_scan(&mut packet, host_rx, host_rx, len, LINK_BAUD, 0);
             packet.publish_stamp_ns = host_rx;
             let t = scanner.last_truth();
             pending.push(PendingTruth { seq: k, range_cm: t.ranges().to_vec(), label: t.labels().to_vec() });
