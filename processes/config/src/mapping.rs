@@ -241,6 +241,12 @@ pub struct SmoothingConfig {
     /// Eq. 12 value, and re-observing unchanged ground costs almost nothing.
     /// 0 = exact.
     pub propagate_epsilon_m: f64,
+    /// Edge keeping: an observed cell's smoothed height stays within this of
+    /// its own observed height, metres (0 = off: Eq. 12 as the paper has it).
+    /// The median and the Gaussian (Eq. 12) otherwise hand a floor cell at
+    /// the foot of a wall or a table a share of its neighbour's height — a
+    /// height it was never seen at; holes are still filled as before.
+    pub keep_observed_m: f64,
 }
 
 impl Default for SmoothingConfig {
@@ -259,6 +265,7 @@ impl Default for SmoothingConfig {
             min_known_for_fill: 2,
             blind_area: BlindAreaPolicy::Interpolate,
             propagate_epsilon_m: 0.001,
+            keep_observed_m: 0.0,
         }
     }
 }
@@ -270,6 +277,7 @@ impl Validate for SmoothingConfig {
         v.range("median_radius_cells", f64::from(self.median_radius_cells), 0.0, 4.0);
         v.range("min_known_for_fill", f64::from(self.min_known_for_fill), 1.0, 81.0);
         v.range("propagate_epsilon_m", self.propagate_epsilon_m, 0.0, 0.005);
+        v.range("keep_observed_m", self.keep_observed_m, 0.0, 1.0);
     }
 }
 

@@ -7,7 +7,11 @@
 //! holds only the working area ("1 m²") or chunks spread over a 1 km × 1 km
 //! extent ("1 km²"), and in degraded mode. `edge_aware_1m2` is the same
 //! path with `[filter] kind = "edge-aware"` instead of the DAF: the filter's
-//! cost is its difference to `explored_1m2` in the same run.
+//! cost is its difference to `explored_1m2` in the same run. That
+//! difference also holds what the filters' different decisions cost
+//! downstream (a beam kept is a beam mapped), so `filter_stage` times the
+//! filter stage alone on the same three scans: the DAF's Eq. 10–11 test of
+//! every beam against the edge-aware filter's `prepare` and `judge`.
 
 #[path = "../tests/common/mod.rs"]
 mod common;
@@ -16,8 +20,74 @@ use std::hint::black_box;
 
 use common::steady::{LOOP_SCANS, Steady};
 use criterion::{Criterion, criterion_group, criterion_main};
-use tilt3d_config::{FilterKind, RobotConfig};
+use tilt3d_config::{EdgeFilterConfig, FilterKind, RobotConfig};
 use tilt3d_mapper::Mapper;
+use tilt3d_mapper::daf::judge_beam;
+use tilt3d_mapper::edge_filter::EdgeAwareFilter;
+
+/// Three consecutive 361-beam scans (cm): a floor whose range grows along
+/// the scan, a box edge at beams 150–200, ±1 cm noise, a pulse every 97
+/// beams, no echo every 50th.
+fn filter_scans() -> [Vec<f32>; 3] {
+    let mut seed = 12345u32;
+    let mut noise = move || {
+        seed = seed.wrapping_mul(1_103_515_245).wrapping_add(12_345);
+        (seed >> 16) as f32 / 65_536.0 * 2.0 - 1.0
+    };
+    let mut scan = |shift: f32| -> Vec<f32> {
+        (0..361)
+            .map(|j| {
+                let jf = j as f32 + shift;
+                if j % 50 == 49 {
+                    f32::NAN
+                } else if j % 97 == 13 {
+                    120.0
+                } else if (150..200).contains(&j) {
+                    250.0 + 0.1 * jf + noise()
+                } else {
+                    300.0 + 0.5 * jf + noise()
+                }
+            })
+            .collect()
+    };
+    [scan(0.0), scan(0.3), scan(0.6)]
+}
+
+fn filter_stage(c: &mut Criterion) {
+    let [prev, cur, next] = filter_scans();
+    let mut g = c.benchmark_group("filter_stage");
+    g.bench_function("daf", |b| {
+        b.iter(|| {
+            let mut rejected = 0u32;
+            for j in 0..cur.len() {
+                let v = judge_beam(Some(&prev), &cur, Some(&next), j, 8.0);
+                rejected += u32::from(v == tilt3d_mapper::daf::DafVerdict::Reject);
+            }
+            black_box(rejected)
+        })
+    });
+    let mut edge = EdgeAwareFilter::new(&EdgeFilterConfig::default(), 401);
+    g.bench_function("edge_aware", |b| {
+        b.iter(|| {
+            edge.prepare(&cur, 0.5);
+            let mut rejected = 0u32;
+            for j in 0..cur.len() {
+                if !cur[j].is_nan() {
+                    let why = edge.judge(Some(&prev), &cur, Some(&next), j, false, 8.0);
+                    rejected += u32::from(why != tilt3d_mapper::edge_filter::RejectReason::None);
+                }
+            }
+            black_box(rejected)
+        })
+    });
+    g.bench_function("edge_aware_prepare_only", |b| {
+        b.iter(|| {
+            edge.prepare(&cur, 0.5);
+            black_box(&edge);
+        })
+    });
+    g.finish();
+}
 
 fn warmed(spread_km: bool, filter: FilterKind) -> (Mapper, Steady) {
     let mut cfg = RobotConfig::default();
@@ -89,5 +159,5 @@ fn per_scan(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, per_scan);
+criterion_group!(benches, per_scan, filter_stage);
 criterion_main!(benches);

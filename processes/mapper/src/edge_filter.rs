@@ -73,6 +73,30 @@ struct Fit {
     slope_cm_per_beam: f64,
 }
 
+/// A least-squares line through some beams, evaluated at beam `j`, before
+/// its one division: the prediction is `at_num / den`, the slope
+/// `slope_num / den` (den > 0). Whether a range misses the prediction by more
+/// than a bound needs no division (|ρ·den − at_num| > bound·den), and most
+/// beams are judged by that alone.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Line {
+    at_num: f64,
+    slope_num: f64,
+    den: f64,
+}
+
+impl Line {
+    /// |ρ − prediction| > `bound_cm`.
+    fn misses(&self, rho_cm: f64, bound_cm: f64) -> bool {
+        (rho_cm * self.den - self.at_num).abs() > bound_cm * self.den
+    }
+
+    fn fit(&self) -> Fit {
+        let inv = 1.0 / self.den;
+        Fit { at_cm: self.at_num * inv, slope_cm_per_beam: self.slope_num * inv }
+    }
+}
+
 /// Running sums over the ranged beams of a scan: count, Σj, Σj², Σρ, Σjρ.
 type Sums = [f64; 5];
 
@@ -112,7 +136,7 @@ impl EdgeAwareFilter {
 
     /// The line through the ranged beams of `lo..hi`, evaluated at beam `j`;
     /// `None` with fewer than 3 ranged beams there.
-    fn fit(&self, lo: usize, hi: usize, j: usize) -> Option<Fit> {
+    fn line(&self, lo: usize, hi: usize, j: usize) -> Option<Line> {
         let (a, b) = (&self.prefix[lo], &self.prefix[hi]);
         let n = b[0] - a[0];
         if n < 3.0 {
@@ -123,9 +147,9 @@ impl EdgeAwareFilter {
         if den <= 0.0 {
             return None;
         }
-        let slope = (n * sxy - sx * sy) / den;
-        let intercept = (sy - slope * sx) / n;
-        Some(Fit { at_cm: intercept + slope * j as f64, slope_cm_per_beam: slope })
+        // slope = (nΣjρ − ΣjΣρ)/D, intercept = (ΣρΣj² − ΣjΣjρ)/D.
+        let slope_num = n * sxy - sx * sy;
+        Some(Line { at_num: sy * sxx - sx * sxy + j as f64 * slope_num, slope_num, den })
     }
 
     /// Judges beam `j` of the prepared scan `cur`. `prev`/`next` are the
@@ -155,36 +179,54 @@ impl EdgeAwareFilter {
         let rho = f64::from(rho);
         let sigma = sigma_static_cm(rho);
         let w = self.cfg.fit_beams;
-        let left = self.fit(j.saturating_sub(w), j, j);
-        let right = self.fit(j + 1, (j + 1 + w).min(n), j);
+        let left = self.line(j.saturating_sub(w), j, j);
+        // Every test below needs the range off a fit by more than its
+        // allowance, which is at least `allowance_sigmas`·σ (pulse_factor ≥ 1
+        // and the margin ≥ 0 by validation): most beams stop at that bound
+        // on the left fit, before the right one and the square roots.
+        let least = self.cfg.allowance_sigmas * sigma;
+        let on_left_surface = left.is_some_and(|l| !l.misses(rho, least));
+        let right = if on_left_surface { None } else { self.line(j + 1, (j + 1 + w).min(n), j) };
         let allowance = |f: &Fit| {
             let along = f.slope_cm_per_beam * self.jitter_beams;
             self.cfg.allowance_sigmas * (sigma * sigma + along * along).sqrt()
         };
-        if let (Some(l), Some(r)) = (left, right) {
-            let (al, ar) = (allowance(&l), allowance(&r));
-            let (el, er) = ((rho - l.at_cm).abs(), (rho - r.at_cm).abs());
-            let edge = !left_nb.is_nan()
-                && !right_nb.is_nan()
-                && f64::from((left_nb - right_nb).abs()) > self.cfg.jump_sigmas * sigma;
-            let between = rho > l.at_cm.min(r.at_cm) && rho < l.at_cm.max(r.at_cm);
-            if edge && el > al && er > ar && between {
-                return RejectReason::Mixed;
+        if on_left_surface {
+            // Neither mixed nor pulse noise.
+        } else if let (Some(l), Some(r)) = (left, right) {
+            if l.misses(rho, least) && r.misses(rho, least) {
+                let (l, r) = (l.fit(), r.fit());
+                let (el, er) = ((rho - l.at_cm).abs(), (rho - r.at_cm).abs());
+                let (al, ar) = (allowance(&l), allowance(&r));
+                let edge = !left_nb.is_nan()
+                    && !right_nb.is_nan()
+                    && f64::from((left_nb - right_nb).abs()) > self.cfg.jump_sigmas * sigma;
+                let between = rho > l.at_cm.min(r.at_cm) && rho < l.at_cm.max(r.at_cm);
+                if edge && el > al && er > ar && between {
+                    return RejectReason::Mixed;
+                }
+                // A thin object (a chair leg, a cable) is also on no surface
+                // of its scan, but the scans before and after see it again at
+                // this beam within Eq. 11's δ; pulse noise is not seen again.
+                if el > self.cfg.pulse_factor * al + self.cfg.pulse_margin_cm
+                    && er > self.cfg.pulse_factor * ar + self.cfg.pulse_margin_cm
+                    && !confirmed_across(prev, next, j, rho as f32, delta_cm)
+                {
+                    return RejectReason::Pulse;
+                }
             }
-            if el > self.cfg.pulse_factor * al + self.cfg.pulse_margin_cm
-                && er > self.cfg.pulse_factor * ar + self.cfg.pulse_margin_cm
-            {
-                return RejectReason::Pulse;
-            }
-        } else if let Some(f) = left.or(right) {
+        } else if let Some(line) = left.or(right) {
             // One surface only (the other side is no echo or the scan's end):
             // a return far off it, that the scans before and after do not
             // confirm within Eq. 11's δ, is pulse noise.
-            let e = (rho - f.at_cm).abs();
-            if e > self.cfg.pulse_factor * allowance(&f) + self.cfg.pulse_margin_cm
-                && !confirmed_across(prev, next, j, rho as f32, delta_cm)
-            {
-                return RejectReason::Pulse;
+            if line.misses(rho, self.cfg.pulse_factor * least + self.cfg.pulse_margin_cm) {
+                let f = line.fit();
+                let e = (rho - f.at_cm).abs();
+                if e > self.cfg.pulse_factor * allowance(&f) + self.cfg.pulse_margin_cm
+                    && !confirmed_across(prev, next, j, rho as f32, delta_cm)
+                {
+                    return RejectReason::Pulse;
+                }
             }
         }
         if still {

@@ -1090,18 +1090,26 @@ impl ElevationGrid {
                 }
             }
         }
-        // 3. Smoothed heights (Eq. 12) of every cell whose sums changed.
+        // 3. Smoothed heights (Eq. 12) of every cell whose sums changed;
+        //    with edge keeping, an observed cell's within `keep_observed_m`
+        //    of its own height.
         let min_fill = self.smoothing.min_known_for_fill as u16;
+        let keep = self.smoothing.keep_observed_m as f32;
         for k in 0..self.smooth_dirty.len() {
             let d = self.smooth_dirty[k];
             let (ci, l) = (d.ci as usize, d.l as usize);
             let c = &mut self.chunks[ci];
             let has_own = !c.median[l].is_nan();
-            c.smooth[l] = if (has_own || c.known[l] >= min_fill) && c.den[l] > 0.0 {
+            let mut z = if (has_own || c.known[l] >= min_fill) && c.den[l] > 0.0 {
                 (c.num[l] / c.den[l]) as f32
             } else {
                 f32::NAN
             };
+            let own = c.est[l];
+            if keep > 0.0 && !own.is_nan() && !z.is_nan() {
+                z = z.clamp(own - keep, own + keep);
+            }
+            c.smooth[l] = z;
         }
         stats.smoothed_cells = self.smooth_dirty.len() as u32;
         // A smoothed height changes only within R of a changed median, so
@@ -1675,6 +1683,43 @@ mod tests {
         for part in pts.chunks(400) {
             scan(g, part);
         }
+    }
+
+    /// A floor (z = 0) with a 1 m block on cells m ≥ 5: each cell observed
+    /// once at its centre.
+    fn floor_at_a_block(g: &mut ElevationGrid) {
+        let mut pts = Vec::new();
+        for m in 0..10 {
+            for n in 0..10 {
+                let z = if m >= 5 { 1.0 } else { 0.0 };
+                pts.push(((m as f64 + 0.5) * 0.03, (n as f64 + 0.5) * 0.03, z));
+            }
+        }
+        scan(g, &pts);
+    }
+
+    #[test]
+    fn edge_keeping_holds_observed_cells_near_their_own_height_and_still_fills_holes() {
+        // Eq. 12 as the paper has it: the floor cell at the block's foot takes
+        // a share of the block's height (the Gaussian's neighbour weights).
+        let mut plain = grid();
+        floor_at_a_block(&mut plain);
+        let foot = plain.smoothed_m(4, 5).unwrap();
+        assert!(foot > 0.03, "the foot of the block at {foot} m: no blur to keep out");
+        // With edge keeping at 3 cm it stays within 3 cm of its observed 0.
+        let sm = SmoothingConfig { keep_observed_m: 0.03, ..SmoothingConfig::default() };
+        let mut kept = ElevationGrid::new(&GridConfig::default(), &sm, &FlatnessConfig::default(), 401);
+        floor_at_a_block(&mut kept);
+        let foot = kept.smoothed_m(4, 5).unwrap();
+        assert!(foot.abs() <= 0.03 + 1e-6, "{foot}");
+        let top = kept.smoothed_m(5, 5).unwrap();
+        assert!((top - 1.0).abs() <= 0.03 + 1e-6, "{top}");
+        // The step is still a step: the gradient between them sees it whole.
+        assert!(kept.gradient_m(4, 5).unwrap() > 0.9);
+        // Unobserved cells are filled as before (nothing to keep them near).
+        scan(&mut kept, &[(0.015, 0.5, 0.10), (0.075, 0.5, 0.20)]);
+        let gap = kept.smoothed_m(1, 16).expect("gap filled");
+        assert!((gap - 0.15).abs() < 1e-6, "{gap}");
     }
 
     #[test]

@@ -18,8 +18,12 @@ fn data(name: &str) -> PathBuf {
 }
 
 fn replay(name: &str, out: &Path) -> (ReplaySummary, MapExport, dataset::TdtkPose) {
+    replay_with(name, out, &RobotConfig::default())
+}
+
+fn replay_with(name: &str, out: &Path, cfg: &RobotConfig) -> (ReplaySummary, MapExport, dataset::TdtkPose) {
     let t = Instant::now();
-    let s = tdtk::replay_3dtk(&data(name), out, &RobotConfig::default(), &TdtkOptions::default(), &mut |_| {}).unwrap();
+    let s = tdtk::replay_3dtk(&data(name), out, cfg, &TdtkOptions::default(), &mut |_| {}).unwrap();
     eprintln!("{name}: replayed in {:.2} s", t.elapsed().as_secs_f64());
     let pose = dataset::load_frames(&data(&format!("{name}.frames"))).unwrap();
     (s, read_map_export(out).unwrap(), pose)
@@ -61,6 +65,90 @@ fn tdtk_world_cells(
         e.3 += 1;
     }
     cells
+}
+
+/// 3DTK's own flat floor cells of a scan (`tdtk_world_cells`): 1–6 m from the
+/// scanner's tilt axis `axis`, points spread ≤ 2 cm, mean 25–75 cm below the
+/// axis. Mean height per cell.
+fn raw_floor_cells(
+    raw: &std::collections::HashMap<(i64, i64), (f64, f64, f64, usize)>,
+    cell_m: f64,
+    axis: [f64; 3],
+) -> std::collections::HashMap<(i64, i64), f64> {
+    raw.iter()
+        .filter_map(|(&k, &(sum, lo, hi, count))| {
+            let r = ((k.0 as f64 + 0.5) * cell_m - axis[0]).hypot((k.1 as f64 + 0.5) * cell_m - axis[1]);
+            let z = sum / count as f64;
+            ((1.0..=6.0).contains(&r) && hi - lo <= 0.02 && (-0.75..-0.25).contains(&(z - axis[2]))).then_some((k, z))
+        })
+        .collect()
+}
+
+/// Issue 15's real-data check of the edge-aware filter on both 3DTK scans (a
+/// nodding LMS: the DAF runs with σ_system): the share of 3DTK's own flat
+/// floor cells that lie within 3 cm of the map, and the share of beams within
+/// 8 m of the scanner each filter rejects, by reason. Measured (README
+/// "Beyond the DAF"): the issue's targets (≥ 99 % of the floor, no more
+/// rejected than the DAF) are not met yet; what is asserted is that the
+/// edge-aware filter keeps the floor no worse than the DAF and rejects under
+/// 10 % of the beams, so a change that made either worse fails here.
+#[test]
+fn edge_aware_filter_on_the_real_floor_against_the_daf() {
+    use tilt3d_config::FilterKind;
+    for name in ["scan000", "scan001"] {
+        let mut shares = Vec::new();
+        // The DAF, the edge-aware filter, and that with edge keeping.
+        for (kind, keep_observed_m) in
+            [(FilterKind::Daf, 0.0), (FilterKind::EdgeAware, 0.0), (FilterKind::EdgeAware, 0.03)]
+        {
+            let dir = tempfile::tempdir().unwrap();
+            let mut cfg = RobotConfig::default();
+            cfg.filter.kind = kind;
+            cfg.smoothing.keep_observed_m = keep_observed_m;
+            let (summary, e, pose) = replay_with(name, dir.path(), &cfg);
+            let axis = pose.to_tilt3d().translation;
+            let (_, points) = ply::read(&dir.path().join(PLY_FILE)).unwrap();
+            let near: Vec<_> = points
+                .iter()
+                .filter(|p| {
+                    let d = nalgebra::Vector3::from(p.xyz_m.map(f64::from)) - axis;
+                    d.norm() <= 8.0
+                })
+                .collect();
+            let rejected = near.iter().filter(|p| p.decision != 0).count() as f64 / near.len() as f64;
+            let raw = tdtk_world_cells(name, &pose, e.meta.cell_m);
+            let floor = raw_floor_cells(&raw, e.meta.cell_m, [axis.x, axis.y, axis.z]);
+            let compared: Vec<f64> = floor
+                .iter()
+                .filter_map(|(&(m, n), &z)| e.elevation_at(m, n).map(|h| (f64::from(h) - z).abs()))
+                .collect();
+            let within = compared.iter().filter(|&&d| d <= 0.03).count() as f64 / compared.len() as f64;
+            let by_reason = summary.counters.rejected_by_reason;
+            eprintln!(
+                "{name} {kind:?}, keep_observed_m {keep_observed_m}: {:.2} % of {} beams within 8 m rejected (all beams by reason: daf {}, mixed {}, \
+                 pulse {}, isolated {}); {:.2} % of {} raw flat floor cells within 3 cm of the map",
+                rejected * 100.0,
+                near.len(),
+                by_reason[1],
+                by_reason[2],
+                by_reason[3],
+                by_reason[4],
+                within * 100.0,
+                compared.len()
+            );
+            assert!(compared.len() > 300, "{name}: {} floor cells compared", compared.len());
+            shares.push((rejected, within));
+        }
+        let ((_, daf_within), (edge_rejected, edge_within), (_, kept_within)) = (shares[0], shares[1], shares[2]);
+        // Edge keeping keeps more of the floor where it was seen (the issue's
+        // 99 % is not reached yet: README "Beyond the DAF").
+        assert!(kept_within >= edge_within + 0.01, "{name}: floor within 3 cm {edge_within} → {kept_within} kept");
+        assert!(
+            edge_within >= daf_within - 0.005,
+            "{name}: floor within 3 cm: edge-aware {edge_within}, DAF {daf_within}"
+        );
+        assert!(edge_rejected < 0.10, "{name}: edge-aware rejects {edge_rejected} of the beams within 8 m");
+    }
 }
 
 #[test]
@@ -177,17 +265,7 @@ fn floors_at_the_reference_height_and_one_floor_in_the_world() {
             (p95 - p5) * 100.0
         );
         assert!(z.len() > 3000, "{}", z.len());
-        // 3DTK's own flat floor cells of this scan, in the same band.
-        let raw_floor: std::collections::HashMap<(i64, i64), f64> = raw
-            .iter()
-            .filter_map(|(&k, &(sum, lo, hi, count))| {
-                let c = e.meta.cell_m;
-                let r = ((k.0 as f64 + 0.5) * c - axis.x).hypot((k.1 as f64 + 0.5) * c - axis.y);
-                let z = sum / count as f64;
-                ((1.0..=6.0).contains(&r) && hi - lo <= 0.02 && (-0.75..-0.25).contains(&(z - axis.z)))
-                    .then_some((k, z))
-            })
-            .collect();
+        let raw_floor = raw_floor_cells(&raw, e.meta.cell_m, [axis.x, axis.y, axis.z]);
         floors.push((p50, p95 - p5, floor_cells, raw_floor));
     }
     // Both scans' floors are one floor in the world frame (scan001 placed by
