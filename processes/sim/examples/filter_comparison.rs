@@ -5,6 +5,11 @@
 //! jitters) and moving (rotating table, obstacle course, wall corner).
 //! `cargo run --release -p tilt3d-sim --example filter_comparison`
 //!
+//! With `-- --frontier`: the edge-aware filter's frontier in motion instead,
+//! mixed rejected against clean lost on the three moving worlds over its two
+//! thresholds (`allowance_sigmas`: how far off a fit is off its surface;
+//! `jump_sigmas`: how large a step between adjacent beams is an edge).
+//!
 //! Columns: mixed pixels rejected, clean beams lost, pulse noise rejected,
 //! and the experiments' outcome: obstacles ≥ 5 cm marked / 3 cm box marked,
 //! false obstacles on open floor, elevation RMSE. Runs use both cores.
@@ -95,9 +100,7 @@ impl Score {
     }
 }
 
-fn run(world: &World, kind: FilterKind) -> anyhow::Result<Score> {
-    let mut robot = RobotConfig::default();
-    robot.filter.kind = kind;
+fn run(world: &World, robot: &RobotConfig) -> anyhow::Result<Score> {
     let mut score = Score::default();
     let out = tempfile::tempdir()?;
     for seed in SEEDS {
@@ -110,9 +113,36 @@ fn run(world: &World, kind: FilterKind) -> anyhow::Result<Score> {
     Ok(score)
 }
 
+/// The filter settings a run compares: a label and the robot config.
+fn settings(frontier: bool) -> Vec<(String, RobotConfig)> {
+    let with = |kind: FilterKind| {
+        let mut robot = RobotConfig::default();
+        robot.filter.kind = kind;
+        robot
+    };
+    if !frontier {
+        return vec![("daf".into(), with(FilterKind::Daf)), ("edge-aware".into(), with(FilterKind::EdgeAware))];
+    }
+    let mut v = Vec::new();
+    for jump in [3.0, 6.0] {
+        for allowance in [1.0, 1.5, 2.0, 3.0] {
+            let mut robot = with(FilterKind::EdgeAware);
+            robot.filter.edge_aware.jump_sigmas = jump;
+            robot.filter.edge_aware.allowance_sigmas = allowance;
+            v.push((format!("edge-aware, jump {jump}σ, allowance {allowance}σ"), robot));
+        }
+    }
+    v
+}
+
 fn main() -> anyhow::Result<()> {
-    let worlds = worlds()?;
-    let kinds = [(FilterKind::Daf, "daf"), (FilterKind::EdgeAware, "edge-aware")];
+    let frontier = std::env::args().any(|a| a == "--frontier");
+    let mut worlds = worlds()?;
+    if frontier {
+        // The moving ones.
+        worlds.retain(|w| !w.label.contains("still"));
+    }
+    let kinds = settings(frontier);
     let jobs: Vec<(usize, usize)> = (0..worlds.len()).flat_map(|w| (0..kinds.len()).map(move |k| (w, k))).collect();
     // Two workers: each run is single-threaded and deterministic.
     let next = std::sync::atomic::AtomicUsize::new(0);
@@ -123,7 +153,7 @@ fn main() -> anyhow::Result<()> {
                 loop {
                     let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                     let Some(&(w, k)) = jobs.get(i) else { break };
-                    let r = run(&worlds[w], kinds[k].0);
+                    let r = run(&worlds[w], &kinds[k].1);
                     results.lock().expect("results").push((w, k, r));
                 }
             });
@@ -137,7 +167,7 @@ fn main() -> anyhow::Result<()> {
     );
     println!("|---|---|---|---|---|---|---|---|---|");
     for (w, k, r) in results {
-        println!("{}", r?.row(&worlds[w].label, kinds[k].1));
+        println!("{}", r?.row(&worlds[w].label, &kinds[k].0));
     }
     Ok(())
 }
