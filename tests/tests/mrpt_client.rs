@@ -129,8 +129,15 @@ fn mrpt_rawlog_grabber_gets_every_scan_the_line_carries_intact() {
             .stdout(std::fs::File::create(&grab_log).expect("grabber log"))
             .stderr(Stdio::inherit()),
     );
-    // ~3 s of initialisation (MRPT first probes at 38 400 while the device is at 9 600).
-    std::thread::sleep(Duration::from_secs_f64(STREAM_S + 4.0));
+    // Initialisation takes ~3 s (MRPT first probes at 38 400 while the device
+    // is at 9 600), more on a loaded machine: the run is timed from the
+    // device's switch to continuous mode, which it logs.
+    let t0 = Instant::now();
+    while !std::fs::read_to_string(&sim_log).unwrap_or_default().contains("continuous mode") {
+        assert!(t0.elapsed() < Duration::from_secs(60), "MRPT never switched the device to continuous mode");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_secs_f64(STREAM_S + 1.0));
     let _ = g.child.stdin.take().expect("stdin").write_all(b"x\n");
     // MRPT 2.5.8 may crash in its destructor after the rawlog is closed; the
     // rawlog, not its exit code, is what is judged.

@@ -953,7 +953,12 @@ impl Device {
             }
             ModeSwitch::OnRequest | ModeSwitch::StreamAll | ModeSwitch::Diagnostic => {
                 self.installation = false;
+                let was_streaming = self.streaming;
                 self.streaming = matches!(m, ModeSwitch::StreamAll);
+                if self.streaming && !was_streaming {
+                    // Clients' logs and tests time their runs from here.
+                    tracing::info!("virtual LMS291 streams every scan (continuous mode, 20 24)");
+                }
                 self.op_mode = match m {
                     ModeSwitch::StreamAll => mode::STREAM_ALL,
                     ModeSwitch::Diagnostic => mode::DIAGNOSTIC,
