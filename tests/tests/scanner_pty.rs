@@ -93,6 +93,30 @@ fn same_scan(p: &ScanPacket, s: &SentScan) -> bool {
     p.ranges() == s.values.as_slice()
 }
 
+/// The sent scan each delivered scan is, matched in order (a delivered scan
+/// may skip sent ones, never go back); panics on one the device never sent.
+fn sent_in_order<'a>(scans: &[ScanPacket], sent: &'a [SentScan]) -> Vec<&'a SentScan> {
+    let mut i = 0;
+    scans
+        .iter()
+        .map(|p| {
+            while i < sent.len() && !same_scan(p, &sent[i]) {
+                i += 1;
+            }
+            assert!(i < sent.len(), "scan seq {} matches nothing the device sent", p.seq);
+            i += 1;
+            &sent[i - 1]
+        })
+        .collect()
+}
+
+/// Percentile `q` (0..1) of `v`, by rank.
+fn percentile(v: &[i64], q: f64) -> i64 {
+    let mut v = v.to_vec();
+    v.sort_unstable();
+    v[((v.len() - 1) as f64 * q) as usize]
+}
+
 #[test]
 fn init_at_9600_switches_to_500k_and_scans_flow_at_25_hz() {
     let _serial = serial();
@@ -158,15 +182,9 @@ fn init_at_9600_switches_to_500k_and_scans_flow_at_25_hz() {
     // device thread's own scheduling delay after the true last beam is not
     // the driver's error; it is reported below).
     let sent = h.sent_scans();
-    let mut i = 0;
     let mut model_err_ns = Vec::new();
     let mut truth_err_ns = Vec::new();
-    for p in &scans {
-        while i < sent.len() && !same_scan(p, &sent[i]) {
-            i += 1;
-        }
-        assert!(i < sent.len(), "scan seq {} matches nothing the device sent", p.seq);
-        let s = &sent[i];
+    for (p, s) in scans.iter().zip(sent_in_order(&scans, &sent)) {
         model_err_ns.push((p.last_beam_stamp_ns as i64 - (s.tx_start_ns as i64 - 3_000_000)).abs());
         truth_err_ns.push((p.last_beam_stamp_ns as i64 - s.last_beam_stamp_ns as i64).abs());
         assert_eq!(
@@ -176,18 +194,13 @@ fn init_at_9600_switches_to_500k_and_scans_flow_at_25_hz() {
         );
         assert_eq!((p.value_count, p.interlace, p.resolution_cdeg, p.start_angle_cdeg), (361, 2, 50, -9000));
         assert_eq!(p.unit, RangeUnit::Centimetre as u8);
-        i += 1;
     }
     // Scheduling jitter of the two threads (device pacing, host wake-up)
     // adds milliseconds to single stamps on a loaded machine; the model
     // itself must hold for the bulk: median < 1 ms (a missing latency term
     // would be 3 ms off, a missing transfer time 14.6 ms).
-    let pct = |v: &mut Vec<i64>, q: f64| {
-        v.sort_unstable();
-        v[((v.len() - 1) as f64 * q) as usize]
-    };
-    let (m50, m90) = (pct(&mut model_err_ns, 0.5), pct(&mut model_err_ns, 0.9));
-    let (t50, t90) = (pct(&mut truth_err_ns, 0.5), pct(&mut truth_err_ns, 0.9));
+    let (m50, m90) = (percentile(&model_err_ns, 0.5), percentile(&model_err_ns, 0.9));
+    let (t50, t90) = (percentile(&truth_err_ns, 0.5), percentile(&truth_err_ns, 0.9));
     eprintln!(
         "rate {rate:.2} Hz; last-beam stamp error vs model: median {m50} ns, p90 {m90} ns; vs true beam: median {t50} ns, p90 {t90} ns"
     );
@@ -223,28 +236,16 @@ fn behind_a_16_ms_usb_adapter_the_cycle_holds_and_stamps_stay_within_1_ms() {
     let span_s = (scans.last().unwrap().host_receive_stamp_ns - scans[0].host_receive_stamp_ns) as f64 * 1e-9;
     let rate = (scans.len() - 1) as f64 / span_s;
     let sent = h.sent_scans();
-    let mut i = 0;
     let mut truth_err_ns = Vec::new();
     let mut held_ns = Vec::new();
-    for p in &scans {
-        while i < sent.len() && !same_scan(p, &sent[i]) {
-            i += 1;
-        }
-        assert!(i < sent.len(), "scan seq {} matches nothing the device sent", p.seq);
-        let s = &sent[i];
+    for (p, s) in scans.iter().zip(sent_in_order(&scans, &sent)) {
         truth_err_ns.push(p.last_beam_stamp_ns as i64 - s.last_beam_stamp_ns as i64);
         // How long after the wire the completing read came: the adapter's hold.
         held_ns.push(p.host_receive_stamp_ns as i64 - s.tx_end_ns as i64);
-        i += 1;
     }
-    let pct = |v: &[i64], q: f64| {
-        let mut v = v.to_vec();
-        v.sort_unstable();
-        v[((v.len() - 1) as f64 * q) as usize]
-    };
     let abs: Vec<i64> = truth_err_ns.iter().map(|e| e.abs()).collect();
-    let (t50, t90) = (pct(&abs, 0.5), pct(&abs, 0.9));
-    let (h50, h90) = (pct(&held_ns, 0.5), pct(&held_ns, 0.9));
+    let (t50, t90) = (percentile(&abs, 0.5), percentile(&abs, 0.9));
+    let (h50, h90) = (percentile(&held_ns, 0.5), percentile(&held_ns, 0.9));
     eprintln!(
         "behind the adapter: {rate:.2} Hz, {} slips, {} early requests in {} requests; \
          completing read after the wire: median {h50} ns, p90 {h90} ns; \

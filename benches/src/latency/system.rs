@@ -259,10 +259,7 @@ pub fn scheduling_of(pid: u32, name: &str) -> Option<ProcessScheduling> {
 /// `pid`, from outside, the way systemd's `CPUSchedulingPolicy=` and
 /// `CPUAffinity=` do for a deployed unit.
 pub fn set_realtime(pid: u32, policy: RealtimePolicy, priority: i32, cpus: Option<&[usize]>) -> Result<()> {
-    let (policy_code, policy_name) = match policy {
-        RealtimePolicy::Fifo => (libc::SCHED_FIFO, "SCHED_FIFO"),
-        RealtimePolicy::Rr => (libc::SCHED_RR, "SCHED_RR"),
-    };
+    let (policy_code, policy_name) = (tilt3d_common::realtime::sched_policy(policy), policy.sched_name());
     for tid in threads_of(pid) {
         let t = tid as libc::pid_t;
         // SAFETY: plain syscalls on a thread id with valid parameters.

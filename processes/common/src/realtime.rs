@@ -13,6 +13,14 @@ pub struct RealtimeOutcome {
     pub memory_locked: bool,
 }
 
+/// The sched(7) policy constant of `p`.
+pub fn sched_policy(p: RealtimePolicy) -> libc::c_int {
+    match p {
+        RealtimePolicy::Fifo => libc::SCHED_FIFO,
+        RealtimePolicy::Rr => libc::SCHED_RR,
+    }
+}
+
 /// Applies the settings for `role` to the calling thread; every thread it
 /// creates afterwards inherits them.
 pub fn apply(role: &str, cfg: &RealtimeConfig) -> RealtimeOutcome {
@@ -40,12 +48,8 @@ pub fn apply(role: &str, cfg: &RealtimeConfig) -> RealtimeOutcome {
     }
     if let Some(&prio) = cfg.fifo_priority.get(role) {
         let param = libc::sched_param { sched_priority: prio };
-        let policy = match cfg.policy {
-            RealtimePolicy::Fifo => libc::SCHED_FIFO,
-            RealtimePolicy::Rr => libc::SCHED_RR,
-        };
         // SAFETY: valid sched_param for the calling process.
-        let rc = unsafe { libc::sched_setscheduler(0, policy, &param) };
+        let rc = unsafe { libc::sched_setscheduler(0, sched_policy(cfg.policy), &param) };
         if rc == 0 {
             out.fifo_priority = Some(prio);
         } else {

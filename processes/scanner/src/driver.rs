@@ -883,9 +883,8 @@ impl Lms291Driver {
                         // or 15 bytes): only the newer bytes are searched again.
                         already_sent = self.early_request.take();
                         if let Some(early) = already_sent {
-                            let unread = (self.rx_len - self.rx_pos) as u64;
-                            let decoded_to = self.arrivals.position() - unread;
-                            self.decoder.keep_last(decoded_to.saturating_sub(early.sent_pos) as usize);
+                            let newer = self.decoded_position().saturating_sub(early.sent_pos);
+                            self.decoder.keep_last(newer as usize);
                         }
                         break;
                     }
@@ -921,8 +920,7 @@ impl Lms291Driver {
             return Ok(Some(planned));
         }
         let Some(p) = self.decoder.partial_telegram().filter(|p| p.command == expected) else { return Ok(None) };
-        let unread = (self.rx_len - self.rx_pos) as u64;
-        let end = (self.arrivals.position() - unread - p.held as u64) + p.declared as u64;
+        let end = (self.decoded_position() - p.held as u64) + p.declared as u64;
         let Some(wire_end) = self.arrivals.wire_end_ns(end, p.declared, self.line_baud.bits_per_second()) else {
             return Ok(None);
         };
@@ -933,11 +931,17 @@ impl Lms291Driver {
         self.write(frame)?;
         let sent_ns = monotonic_ns();
         self.schedule.sent(planned);
-        let sent_pos = self.arrivals.position() - unread;
+        let sent_pos = self.decoded_position();
         self.early_request = Some(EarlyRequest { planned_ns: planned, sent_ns, sent_pos });
         self.counters.requests += 1;
         self.counters.early_requests += 1;
         Ok(None)
+    }
+
+    /// Stream position of the next byte the decoder has not taken: bytes
+    /// read, less those of the last read still in `rx`.
+    fn decoded_position(&self) -> u64 {
+        self.arrivals.position() - (self.rx_len - self.rx_pos) as u64
     }
 
     /// Forgets every received byte not yet decoded (the port was flushed,
@@ -996,7 +1000,7 @@ impl Lms291Driver {
                 if matches!(ev, Ev::Telegram { .. }) {
                     self.reply_stamp_ns = self.rx_stamp_ns;
                     // The telegram ends where the decoder stopped taking bytes.
-                    let end = self.arrivals.position() - (self.rx_len - self.rx_pos) as u64;
+                    let end = self.decoded_position();
                     self.reply_wire_end_ns = self
                         .arrivals
                         .wire_end_ns(end, self.reply_len, self.line_baud.bits_per_second())
