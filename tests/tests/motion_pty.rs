@@ -238,20 +238,23 @@ fn pose_backend_rides_through_garbage_and_a_base_that_goes_away() {
     let device = VirtualBase::spawn(&path, truth.clone(), BaseSensorModel::with_seed(noise, 3, epoch), 100.0).unwrap();
     let mut base = SerialBase::open(&path, tilt3d_pose::protocol::DEFAULT_BAUD).unwrap();
     let mut est = PoseEstimator::new(DeadReckoner::new(DeadReckoningSettings::default(), StartPose::default()));
-    let mut first_stamp = None;
-    let mut run = |base: &mut SerialBase, ms: u64, est: &mut PoseEstimator| -> Result<usize, tilt3d_pose::BaseError> {
+    let run = |base: &mut SerialBase, ms: u64, est: &mut PoseEstimator| -> Result<usize, tilt3d_pose::BaseError> {
         let end = monotonic_ns() + ms * 1_000_000;
         let mut n = 0;
         while monotonic_ns() < end {
             if let Some(t) = base.next_sample(Duration::from_millis(20))? {
-                let p = est.on_sample(&t).unwrap();
-                first_stamp.get_or_insert(p.stamp_ns);
+                est.on_sample(&t).unwrap();
                 n += 1;
             }
         }
         Ok(n)
     };
     run(&mut base, 500, &mut est).unwrap();
+    // The reference is a pose taken once the clock mapping has seen half a
+    // second of samples: the very first sample's stamp can be off by the
+    // line's latency (a few ms, i.e. a millimetre at 0.2 m/s), which would
+    // blur the 1 % scale error this test looks for.
+    let reference = est.current(true);
     for _ in 0..10 {
         device.device().inject_garbage(60);
         std::thread::sleep(Duration::from_millis(30));
@@ -277,8 +280,9 @@ fn pose_backend_rides_through_garbage_and_a_base_that_goes_away() {
     // travelled while it was away is in the first sample after it, and the
     // odometry scale error of 1 % shows in the result.
     let p = est.current(true);
-    let truth_x = truth.sample_at(p.stamp_ns).x_m - truth.sample_at(first_stamp.unwrap()).x_m;
-    assert!(truth_x > 0.25, "{p:?}");
-    assert!((p.x_m / truth_x - 1.01).abs() < 0.002, "x {} vs truth {truth_x}", p.x_m);
+    let truth_x = truth.sample_at(p.stamp_ns).x_m - truth.sample_at(reference.stamp_ns).x_m;
+    let travelled_x = p.x_m - reference.x_m;
+    assert!(truth_x > 0.2, "{p:?}");
+    assert!((travelled_x / truth_x - 1.01).abs() < 0.002, "x {travelled_x} vs truth {truth_x}");
     device.stop();
 }
