@@ -288,6 +288,16 @@ pub struct FlatnessConfig {
     /// Gradient above which a cell is an obstacle, cm, judged on unquantised
     /// cell heights (docs/system.md §9: a 5 cm step is an obstacle, 3 cm is not).
     pub threshold_cm: f64,
+    /// Eq. 13's reach, cells: 1 = the paper's 8 neighbours; 2 = also the
+    /// cell two away in each of the 8 directions when the cell between lies
+    /// between the two, the smaller part at least a quarter of the larger (a
+    /// step spread over two cells). A step whose edge falls inside a cell,
+    /// or whose edge row was never observed (its beams were mixed pixels, and
+    /// Eq. 12 fills the hole half-way), splits into two half steps between
+    /// neighbours: at 1 a 5 cm step then reads as two 2.5 cm ones and is
+    /// missed (docs/system.md §9). A lone raised cell (a spike) is no split
+    /// step, so it marks no more cells than at 1.
+    pub gradient_span_cells: u32,
     /// Added to the obstacle memory per observation with g > threshold (Eq. 14).
     pub obstacle_increment: i32,
     /// Cap of the obstacle memory.
@@ -309,6 +319,7 @@ impl Default for FlatnessConfig {
     fn default() -> Self {
         Self {
             threshold_cm: 4.0,
+            gradient_span_cells: 2,
             obstacle_increment: 2,
             obstacle_cap: 9,
             forget_period_s: 10.0,
@@ -324,6 +335,7 @@ impl Default for FlatnessConfig {
 impl Validate for FlatnessConfig {
     fn validate(&self, v: &mut Violations) {
         v.range("threshold_cm", self.threshold_cm, 0.5, 100.0);
+        v.range("gradient_span_cells", f64::from(self.gradient_span_cells), 1.0, 2.0);
         v.range("obstacle_increment", f64::from(self.obstacle_increment), 1.0, 9.0);
         v.range("obstacle_cap", f64::from(self.obstacle_cap), 1.0, 9.0);
         v.range("forget_period_s", self.forget_period_s, 0.1, 3600.0);

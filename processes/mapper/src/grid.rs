@@ -146,22 +146,81 @@ fn cell_index_cold(v_m: f64, cell_m: f64) -> Option<i32> {
     cell_index(v_m, cell_m)
 }
 
-/// Eq. 13 on one 3 × 3 window: the largest |difference| between the centre
-/// height `h` and a known neighbour, `None` when the centre or every
-/// neighbour is unknown (NaN; read as 0 under `ZERO_BLIND`). The maximum is
-/// a plain compare-select from −1: an unknown neighbour's NaN difference
-/// never compares greater, and the differences are ≥ +0.
+/// The 8 directions of Eq. 13's neighbourhood.
+const DIRECTIONS: [(i32, i32); 8] = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)];
+
+/// A step spread over two cells: the cell between lies between the two, and
+/// the smaller part of the step is at least this share of the larger. A lone
+/// raised cell that the Gaussian (Eq. 12) smears a few percent into its
+/// neighbours is no such step; a 5 cm step whose middle cell lies anywhere
+/// from 1 to 4 cm is (outside that range one half alone exceeds 4 cm).
+const SPLIT_STEP_RATIO: f32 = 0.25;
+
+/// The height of a step spread over two cells from its two parts (the
+/// differences across each cell boundary, in order), or NaN when the parts
+/// are no such step ([`SPLIT_STEP_RATIO`]; NaN parts fail every comparison).
 #[inline(always)]
-fn window_gradient<const ZERO_BLIND: bool>(h: f32, around: [f32; 8]) -> Option<f32> {
-    let read = |v: f32| if ZERO_BLIND && v.is_nan() { 0.0 } else { v };
-    let h = read(h);
+fn split_step(first: f32, second: f32) -> f32 {
+    let (small, large) = if first.abs() < second.abs() { (first, second) } else { (second, first) };
+    if small * large > 0.0 && small.abs() >= SPLIT_STEP_RATIO * large.abs() { (first + second).abs() } else { f32::NAN }
+}
+
+/// Eq. 13 at one cell: the largest |difference| between its height and a
+/// known neighbour's; with `span` 2 also the whole of a step spread over two
+/// cells ([`SPLIT_STEP_RATIO`], `FlatnessConfig::gradient_span_cells`) that
+/// this cell is at the foot of or in the middle of, where the cells within
+/// two of it in the 8 directions differ by more than `threshold_m` (a split
+/// step that small would mark nothing, and most cells, on open floor, stop
+/// at that test). `at(di, dj)` reads the smoothed height of the cell
+/// (di, dj) away: `None` outside every chunk, NaN unknown (read as 0 under
+/// `ZERO_BLIND`). `None` when the centre or every neighbour is unknown. The
+/// maxima are plain compare-selects from −1: a NaN difference never compares
+/// greater, and the differences are ≥ +0.
+#[inline(always)]
+fn step_gradient<const ZERO_BLIND: bool>(
+    span: i32,
+    threshold_m: f32,
+    at: impl Fn(i32, i32) -> Option<f32>,
+) -> Option<f32> {
+    let read = |v: Option<f32>| match v {
+        None => f32::NAN,
+        Some(v) if ZERO_BLIND && v.is_nan() => 0.0,
+        Some(v) => v,
+    };
+    let h = read(at(0, 0));
     if h.is_nan() {
         return None;
     }
     let mut g = -1.0f32;
-    for v in around {
-        let d = (read(v) - h).abs();
+    let (mut lo, mut hi) = (h, h);
+    let mut near = [f32::NAN; 8];
+    for (k, &(di, dj)) in DIRECTIONS.iter().enumerate() {
+        let b = read(at(di, dj));
+        near[k] = b;
+        let d = (b - h).abs();
         g = if d > g { d } else { g };
+        lo = if b < lo { b } else { lo };
+        hi = if b > hi { b } else { hi };
+    }
+    if span >= 2 {
+        let mut far = [f32::NAN; 8];
+        for (k, &(di, dj)) in DIRECTIONS.iter().enumerate() {
+            let e = read(at(2 * di, 2 * dj));
+            far[k] = e;
+            lo = if e < lo { e } else { lo };
+            hi = if e > hi { e } else { hi };
+        }
+        if hi - lo > threshold_m {
+            for k in 0..8 {
+                // This cell at the foot of a step spread over the next two
+                // cells, and in the middle of one (the cell the edge runs
+                // through; DIRECTIONS[7 − k] is the opposite of k).
+                let beyond = split_step(near[k] - h, far[k] - near[k]);
+                let across = split_step(h - near[7 - k], near[k] - h);
+                g = if beyond > g { beyond } else { g };
+                g = if across > g { across } else { g };
+            }
+        }
     }
     (g >= 0.0).then_some(g)
 }
@@ -452,8 +511,9 @@ impl ElevationGrid {
         // The union of windows is far smaller than this bound in practice; cap
         // it where the bound exceeds what a scan's seeds could ever cover.
         let smooth_cap = smooth_cap.min(seeds_cap * ((2 * rm + 1) + 2 * kernel.radius as usize).pow(2));
-        // Gradient windows reach one cell further than the smoothed cells.
-        let grad_cap = seeds_cap * ((2 * rm + 1) + 2 * kernel.radius as usize + 2).pow(2);
+        // Gradient windows reach their span further than the smoothed cells.
+        let grad_r = flatness.gradient_span_cells.clamp(1, 2) as usize;
+        let grad_cap = seeds_cap * ((2 * rm + 1) + 2 * kernel.radius as usize + 2 * grad_r).pow(2);
         Self {
             grid: *grid,
             smoothing: *smoothing,
@@ -568,13 +628,15 @@ impl ElevationGrid {
         stats.chunks_allocated += 1;
         if zero_blind {
             // Under `Zero` the new cells read 0 for their neighbours across
-            // the chunk border and vice versa: refresh the two-cell ring
-            // straddling the border (the interior starts at 0, see Chunk::new).
+            // the chunk border and vice versa: refresh the ring straddling
+            // the border, the gradient's reach deep on each side (the
+            // interior starts at 0, see Chunk::new).
             let (bm, bn) = (cm << self.shift, cn << self.shift);
-            for m in bm - 1..=bm + self.side {
-                let border_row = m <= bm || m >= bm + self.side - 1;
-                for n in bn - 1..=bn + self.side {
-                    if border_row || n <= bn || n >= bn + self.side - 1 {
+            let r = self.gradient_span();
+            for m in bm - r..bm + self.side + r {
+                let border_row = m < bm + r || m >= bm + self.side - r;
+                for n in bn - r..bn + self.side + r {
+                    if border_row || n < bn + r || n >= bn + self.side - r {
                         self.refresh_gradient(m, n);
                     }
                 }
@@ -589,21 +651,32 @@ impl ElevationGrid {
     }
 
     /// Eq. 13 of cell (m, n) as [`Self::gradient_m`] defines it, with one
-    /// chunk lookup when the 3 × 3 window lies inside the cell's chunk.
+    /// chunk lookup when the window lies inside the cell's chunk.
     #[inline]
     fn compute_gradient(&self, ci: usize, l: usize, m: i32, n: i32) -> Option<f32> {
-        if !self.inside(m, n, 1) {
+        let span = self.gradient_span();
+        if !self.inside(m, n, span) {
             return self.gradient_m(m, n);
         }
-        let side = self.side as usize;
-        let w = &self.chunks[ci].smooth[l - side - 1..l + side + 2];
-        let (up, mid, down) = (&w[..3], &w[side..side + 3], &w[2 * side..2 * side + 3]);
-        let around = [up[0], up[1], up[2], mid[0], mid[2], down[0], down[1], down[2]];
+        let (side, smooth) = (self.side, &self.chunks[ci].smooth);
+        let at = |di: i32, dj: i32| Some(smooth[(l as i32 + di * side + dj) as usize]);
         if self.zero_blind() {
-            window_gradient::<true>(mid[1], around)
+            step_gradient::<true>(span, self.threshold_m(), at)
         } else {
-            window_gradient::<false>(mid[1], around)
+            step_gradient::<false>(span, self.threshold_m(), at)
         }
+    }
+
+    /// Eq. 13's reach (`FlatnessConfig::gradient_span_cells`).
+    #[inline]
+    fn gradient_span(&self) -> i32 {
+        self.flatness.gradient_span_cells.clamp(1, 2) as i32
+    }
+
+    /// Eq. 14's threshold, metres.
+    #[inline]
+    fn threshold_m(&self) -> f32 {
+        (self.flatness.threshold_cm / 100.0) as f32
     }
 
     /// Recomputes the stored gradient of cell (m, n), if its chunk exists.
@@ -1113,14 +1186,15 @@ impl ElevationGrid {
         }
         stats.smoothed_cells = self.smooth_dirty.len() as u32;
         // A smoothed height changes only within R of a changed median, so
-        // the gradients to refresh lie within R + 1 of one (a superset of the
-        // cells next to a changed height: recomputing a gradient whose window
-        // did not change gives the same value). Marked once every chunk the
-        // sums reach exists.
+        // the gradients to refresh lie within R + the gradient's reach of
+        // one (a superset of the cells whose window holds a changed height:
+        // recomputing a gradient whose window did not change gives the same
+        // value). Marked once every chunk the sums reach exists.
         self.grad_dirty.clear();
+        let reach = r + self.gradient_span();
         for k in 0..self.medians_changed.len() {
             let d = self.medians_changed[k];
-            self.mark_gradient_window(d, r + 1);
+            self.mark_gradient_window(d, reach);
         }
         // 4. Gradient (Eq. 13) of every cell whose window changed...
         for k in 0..self.grad_dirty.len() {
@@ -1133,7 +1207,7 @@ impl ElevationGrid {
         }
         // 5. ...and obstacle memory (Eq. 14) on the smoothed and observed
         //    cells: this scan's observation of them.
-        let thr_m = (self.flatness.threshold_cm / 100.0) as f32;
+        let thr_m = self.threshold_m();
         let (ns, no) = (self.smooth_dirty.len(), self.observed.len());
         for k in 0..ns + no {
             let d = if k < ns { self.smooth_dirty[k] } else { self.observed[k - ns] };
@@ -1250,26 +1324,17 @@ impl ElevationGrid {
     }
 
     /// Eq. 13 on the unquantised smoothed heights: the largest |difference|
-    /// to a known 8-neighbour, metres. `None` when the cell or all its
+    /// to a known 8-neighbour (and, with `gradient_span_cells` 2, across a
+    /// step spread over two cells), metres. `None` when the cell or all its
     /// neighbours are unknown.
     pub fn gradient_m(&self, m: i32, n: i32) -> Option<f32> {
-        let h = self.smoothed_m(m, n)?;
-        let zero_blind = self.smoothing.blind_area == BlindAreaPolicy::Zero;
-        let mut g: Option<f32> = None;
-        self.for_window(m, n, 1, |c, l, di, dj| {
-            if di == 0 && dj == 0 {
-                return;
-            }
-            let mut v = c.smooth[l];
-            if v.is_nan() && zero_blind {
-                v = 0.0;
-            }
-            if !v.is_nan() {
-                let d = (v - h).abs();
-                g = Some(g.map_or(d, |x| x.max(d)));
-            }
-        });
-        g
+        self.locate(m, n)?;
+        let at = |di: i32, dj: i32| self.locate(m + di, n + dj).map(|(ci, l)| self.chunks[ci].smooth[l]);
+        if self.zero_blind() {
+            step_gradient::<true>(self.gradient_span(), self.threshold_m(), at)
+        } else {
+            step_gradient::<false>(self.gradient_span(), self.threshold_m(), at)
+        }
     }
 
     /// Overwrites a cell's obstacle memory (tests and tools).
@@ -1582,11 +1647,20 @@ mod tests {
 
     #[test]
     fn stored_gradients_follow_the_smoothed_heights() {
+        for span in [1, 2] {
+            stored_gradients_follow_the_smoothed_heights_at(&FlatnessConfig {
+                gradient_span_cells: span,
+                ..FlatnessConfig::default()
+            });
+        }
+    }
+
+    fn stored_gradients_follow_the_smoothed_heights_at(flat: &FlatnessConfig) {
         for blind_area in [BlindAreaPolicy::Interpolate, BlindAreaPolicy::Zero] {
             // Small chunks: many windows cross chunk borders.
             let gc = GridConfig { chunk_cells: 8, ..GridConfig::default() };
             let sm = SmoothingConfig { blind_area, ..SmoothingConfig::default() };
-            let mut g = ElevationGrid::new(&gc, &sm, &FlatnessConfig::default(), 401);
+            let mut g = ElevationGrid::new(&gc, &sm, flat, 401);
             let mut s = 99u64;
             let mut rnd = || {
                 s ^= s << 13;
@@ -1607,7 +1681,7 @@ mod tests {
             g.ensure_chunk(0, 40);
             assert_gradients_current(&g);
             // Rebuilt from a checkpoint.
-            let mut back = ElevationGrid::new(&gc, &sm, &FlatnessConfig::default(), 401);
+            let mut back = ElevationGrid::new(&gc, &sm, flat, 401);
             crate::checkpoint::decode_into(&crate::checkpoint::encode(&g), &mut back).unwrap();
             assert_gradients_current(&back);
         }
@@ -1616,7 +1690,7 @@ mod tests {
         // ground next to them, which changes their gradients.
         let gc = GridConfig { chunk_cells: 8, ..GridConfig::default() };
         let sm = SmoothingConfig { radius_cells: 0, blind_area: BlindAreaPolicy::Zero, ..SmoothingConfig::default() };
-        let mut g = ElevationGrid::new(&gc, &sm, &FlatnessConfig::default(), 401);
+        let mut g = ElevationGrid::new(&gc, &sm, flat, 401);
         let pts: Vec<_> =
             (0..64).map(|k| ((f64::from(k / 8) + 0.5) * 0.03, (f64::from(k % 8) + 0.5) * 0.03, 0.1)).collect();
         scan(&mut g, &pts);
@@ -1812,6 +1886,71 @@ mod tests {
             // Away from the step the floor is free.
             assert_eq!(g.obstacle(-6, 0), 0);
             assert_eq!(g.obstacle(6, 0), 0);
+        }
+    }
+
+    /// A step whose edge row was never observed (its beams were the filter's
+    /// mixed pixels) is a hole that Eq. 12 fills half-way: neighbours then
+    /// differ by half the step. docs/system.md §9's worked values: a 5 cm
+    /// step with k = 3 reads 2.5 cm across each half with Eq. 13's 8
+    /// neighbours (below the 4 cm threshold), and the whole step with
+    /// `gradient_span_cells` 2; a 3 cm step stays below 4 cm at either span.
+    #[test]
+    fn a_5cm_step_behind_an_unobserved_edge_row_needs_the_two_cell_span() {
+        let with_span = |span: u32, step: f64| {
+            let flat = FlatnessConfig { gradient_span_cells: span, ..FlatnessConfig::default() };
+            let mut g = ElevationGrid::new(&GridConfig::default(), &SmoothingConfig::default(), &flat, 401);
+            let mut pts = Vec::new();
+            for m in -12..12 {
+                for n in -12..12 {
+                    if m != 0 {
+                        pts.push((
+                            (f64::from(m) + 0.5) * 0.03,
+                            (f64::from(n) + 0.5) * 0.03,
+                            if m > 0 { step } else { 0.0 },
+                        ));
+                    }
+                }
+            }
+            for part in pts.chunks(400) {
+                scan(&mut g, part);
+            }
+            let half = g.smoothed_m(0, 0).unwrap();
+            assert!((half - step as f32 / 2.0).abs() < 0.005, "the hole is filled half-way: {half}");
+            g
+        };
+        let narrow = with_span(1, 0.05);
+        let g = narrow.gradient_m(-1, 0).unwrap();
+        assert!(g < 0.04, "span 1: {g}");
+        assert_eq!((narrow.obstacle(-1, 0), narrow.obstacle(0, 0), narrow.obstacle(1, 0)), (0, 0, 0));
+        let wide = with_span(2, 0.05);
+        // The foot of the step on each side and the cell it runs through.
+        for m in [-1, 0, 1] {
+            let g = wide.gradient_m(m, 0).unwrap();
+            assert!(g > 0.045 && wide.obstacle(m, 0) >= 1, "span 2, cell {m}: {g}");
+        }
+        // Away from the step the floor stays free.
+        assert_eq!((wide.obstacle(-6, 0), wide.obstacle(6, 0)), (0, 0));
+        let low = with_span(2, 0.03);
+        for m in [-1, 0, 1] {
+            assert!(low.gradient_m(m, 0).unwrap() < 0.035);
+            assert_eq!(low.obstacle(m, 0), 0);
+        }
+    }
+
+    /// A lone raised cell is no step spread over two cells: the two-cell span
+    /// marks the cells next to it, as Eq. 13 does, and none two away.
+    #[test]
+    fn a_spike_marks_no_more_cells_with_the_two_cell_span() {
+        for span in [1, 2] {
+            let flat = FlatnessConfig { gradient_span_cells: span, ..FlatnessConfig::default() };
+            let smooth = SmoothingConfig { median_radius_cells: 0, ..SmoothingConfig::default() };
+            let mut g = ElevationGrid::new(&GridConfig::default(), &smooth, &flat, 401);
+            floor_patch(&mut g, 12, |m, n| if (m, n) == (0, 0) { 0.3 } else { 0.0 });
+            let marked: Vec<(i32, i32)> =
+                (-4..=4).flat_map(|m| (-4..=4).map(move |n| (m, n))).filter(|&(m, n)| g.obstacle(m, n) >= 1).collect();
+            assert_eq!(marked.len(), 9, "span {span}: {marked:?}");
+            assert!(marked.iter().all(|&(m, n)| m.abs() <= 1 && n.abs() <= 1), "span {span}: {marked:?}");
         }
     }
 

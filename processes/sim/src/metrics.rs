@@ -14,7 +14,10 @@
 //!   are left out (they have no static truth);
 //! - an object counts as marked when a cell whose centre lies within one
 //!   cell of its footprint has obstacle memory ≥ 1 (the gradient of Eq. 13
-//!   marks the cells on both sides of an edge);
+//!   marks the cells on both sides of an edge); its edge cells are those
+//!   whose centre lies within one cell of the footprint's outline, inside or
+//!   out (where a step's gradient is), and `edge_cells_marked` over
+//!   `edge_cells_observed` says how completely its outline is marked;
 //! - open floor: known cells whose centre is at least
 //!   [`OPEN_FLOOR_MARGIN_M`] from every object footprint and pedestrian
 //!   path; a false obstacle is such a cell with obstacle memory ≥ 1.
@@ -61,6 +64,10 @@ pub struct ObjectDetection {
     /// Cells on or next to the footprint with obstacle memory ≥ 1 / known.
     pub marked_cells: usize,
     pub observed_cells: usize,
+    /// Known cells within one cell of the footprint's outline / those of
+    /// them with obstacle memory ≥ 1.
+    pub edge_cells_observed: usize,
+    pub edge_cells_marked: usize,
 }
 
 /// Event and beam counts of a run.
@@ -204,7 +211,8 @@ pub fn score(
     let mut interior_sq = (0.0f64, 0usize);
     let mut open = (0usize, 0usize);
     let objects = world.static_objects();
-    let mut per_object = vec![(0usize, 0usize); objects.len()];
+    // (marked, observed, edge marked, edge observed) cells per object.
+    let mut per_object = vec![(0usize, 0usize, 0usize, 0usize); objects.len()];
     for a in 0..export.rows {
         for b in 0..export.cols {
             let i = a * export.cols + b;
@@ -239,8 +247,13 @@ pub fn score(
             if obstacle >= 0 {
                 for (k, o) in objects.iter().enumerate() {
                     if o.footprint.contains_xy(x, y, cell) {
-                        per_object[k].1 += 1;
-                        per_object[k].0 += usize::from(obstacle >= 1);
+                        let p = &mut per_object[k];
+                        p.1 += 1;
+                        p.0 += usize::from(obstacle >= 1);
+                        if !o.footprint.contains_xy(x, y, -cell) {
+                            p.3 += 1;
+                            p.2 += usize::from(obstacle >= 1);
+                        }
                     }
                 }
                 if !world.near_static_object(x, y, OPEN_FLOOR_MARGIN_M)
@@ -263,7 +276,7 @@ pub fn score(
     let detections: Vec<ObjectDetection> = objects
         .iter()
         .zip(&per_object)
-        .map(|(o, &(marked_cells, observed_cells))| {
+        .map(|(o, &(marked_cells, observed_cells, edge_cells_marked, edge_cells_observed))| {
             let idx = kind_index.entry(o.surface.kind).or_insert(0usize);
             let index = *idx;
             *idx += 1;
@@ -275,6 +288,8 @@ pub fn score(
                 marked: marked_cells > 0,
                 marked_cells,
                 observed_cells,
+                edge_cells_observed,
+                edge_cells_marked,
             }
         })
         .collect();

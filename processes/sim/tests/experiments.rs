@@ -246,6 +246,37 @@ fn experiment_4_obstacle_course_marks_every_obstacle_of_5cm() {
 
 /// The obstacle course's first 8 s: robot motion, drift, a pedestrian,
 /// every noise source.
+/// docs/system.md §9: a 5 cm step is an obstacle and a 3 cm one is not, on
+/// the real pipeline's map and not only on a clean step. Over 5 seeds of the
+/// obstacle course the 5 cm box's outline (its cells within one cell of the
+/// footprint's edge that the map knows) is marked on ≥ 80 % of those cells,
+/// the 3 cm box nowhere, and the open floor stays free.
+#[test]
+fn experiment_4_a_5cm_box_outline_is_marked_and_a_3cm_box_never_over_5_seeds() {
+    let dir = tempfile::tempdir().unwrap();
+    let course = Scenario::bundled("obstacle-course").unwrap();
+    let (mut marked, mut observed) = (0, 0);
+    for seed in 1..=5 {
+        let mut s = course.clone();
+        s.seed = seed;
+        let opts = OfflineOptions {
+            out_dir: dir.path().join(format!("s{seed}")),
+            robot: RobotConfig::default(),
+            write_png: false,
+        };
+        let m = run_offline(&s, &opts).unwrap().metrics;
+        let of = |h: f64| m.objects.iter().find(|o| o.kind == "box" && (o.height_cm - h).abs() < 0.01).unwrap();
+        let (five, three) = (of(5.0), of(3.0));
+        assert!(three.observed_cells > 50 && !three.marked, "seed {seed}: the 3 cm box: {three:?}");
+        marked += five.edge_cells_marked;
+        observed += five.edge_cells_observed;
+        let false_rate = m.false_obstacle_rate_open_floor.unwrap();
+        assert!(false_rate < 0.001, "seed {seed}: false floor {false_rate}");
+    }
+    assert!(observed > 250, "the 5 cm box's outline was hardly seen: {observed} cells");
+    assert!(marked as f64 >= 0.8 * observed as f64, "5 cm box outline: {marked} of {observed} cells marked");
+}
+
 fn short_course() -> Scenario {
     let mut s = Scenario::bundled("obstacle-course").unwrap();
     s.duration_s = 8.0;
