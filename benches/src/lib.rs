@@ -27,7 +27,8 @@
 //!
 //! Group latency, 60 s measured (started by `cargo run`, the bench first
 //! builds the group's binaries with the same cargo and profile, then runs
-//! `tilt3d-launch` from beside itself; add `--mode hog` or `--mode rt`):
+//! `tilt3d-launch` from beside itself; add `--mode hog`, `--mode rt` (the hog
+//! with the real-time settings) or `--mode rt-idle` (the settings alone)):
 //!
 //! ```text
 //! cargo run --release -p tilt3d-bench -- latency --seconds 60
@@ -37,7 +38,7 @@
 //! `<target>/tilt3d-bench/<bench>-<unix time>.json`); `--help` on each
 //! subcommand lists the rest. `--mode hog` and `--mode rt` need `stress-ng`
 //! (installed with apt-get when missing and the bench runs as root); `rt`
-//! needs the permission to use SCHED_FIFO (root or an rtprio limit).
+//! and `rt-idle` need the permission to use SCHED_FIFO (root or an rtprio limit).
 
 pub mod latency;
 pub mod machine;

@@ -122,7 +122,16 @@ pub struct StageCollector {
     last_scan: Option<(u64, u64, u64)>,
     /// The missed deadlines, up to [`MISS_TIMES`].
     misses: Vec<Miss>,
+    /// (publish stamp, latency) of the `mapper_tile` samples over
+    /// [`TAIL_NS`], up to [`TAIL_SAMPLES`]: the tail the bench sets against
+    /// the VM's steal time.
+    tail: Vec<(u64, u64)>,
 }
+
+/// `mapper_tile` samples above this are the tail (the p99.9 budget).
+pub const TAIL_NS: u64 = 1_000_000;
+/// Tail samples kept (allocated up front).
+pub const TAIL_SAMPLES: usize = 4096;
 
 /// `later − earlier` when both are set and in order.
 fn span(earlier: u64, later: u64) -> Option<u64> {
@@ -154,7 +163,14 @@ impl StageCollector {
             recent_next: 0,
             last_scan: None,
             misses: Vec::with_capacity(MISS_TIMES),
+            tail: Vec::with_capacity(TAIL_SAMPLES),
         }
+    }
+
+    /// (publish stamp, latency) of the `mapper_tile` samples over [`TAIL_NS`]
+    /// (the first [`TAIL_SAMPLES`]).
+    pub fn tail(&self) -> &[(u64, u64)] {
+        &self.tail
     }
 
     /// One missed deadline, detected at `at_ns`.
@@ -289,6 +305,9 @@ impl StageCollector {
         match self.mapper_span(t.scan_seq, t.scan_receive_stamp_ns, t.stamp_ns) {
             Some((own, daf)) => {
                 self.mapper_tile.record_ns(own);
+                if own > TAIL_NS && self.tail.len() < TAIL_SAMPLES {
+                    self.tail.push((t.stamp_ns, own));
+                }
                 if let Some(d) = daf {
                     self.daf_delay.record_ns(d);
                 }

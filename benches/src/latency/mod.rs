@@ -67,6 +67,16 @@ pub enum Mode {
     Hog,
     /// The hog plus the project's real-time settings (SCHED_FIFO, CPU pinning).
     Rt,
+    /// The real-time settings with nothing else running: the robot's default
+    /// where it may use them (root or CAP_SYS_NICE, the systemd units).
+    RtIdle,
+}
+
+impl Mode {
+    /// Whether the robot processes run with the project's real-time settings.
+    fn realtime(self) -> bool {
+        matches!(self, Mode::Rt | Mode::RtIdle)
+    }
 }
 
 /// `tilt3d-bench latency` options.
@@ -102,11 +112,11 @@ pub struct LatencyArgs {
     /// Write the JSON result here (default: <target>/tilt3d-bench/latency-<time>.json).
     #[arg(long)]
     pub json: Option<PathBuf>,
-    /// `rt` mode: the real-time policy of the robot processes (the
+    /// `rt` and `rt-idle` modes: the real-time policy of the robot processes (the
     /// simulator stays SCHED_FIFO above them).
     #[arg(long, value_enum, default_value_t = Policy::Fifo)]
     pub policy: Policy,
-    /// `rt` mode: `units` pins each robot process to the CPU its systemd
+    /// `rt` and `rt-idle` modes: `units` pins each robot process to the CPU its systemd
     /// unit names (deploy/systemd, `CPUAffinity=`); `none` leaves every one
     /// free to move to the other core when the host stalls one.
     #[arg(long, value_enum, default_value_t = Pinning::Units)]
@@ -154,10 +164,10 @@ impl LatencyArgs {
         check("warmup-seconds", self.warmup_seconds, 0.0, 120.0, false)?;
         check("tolerance-ms", self.tolerance_ms, 0.0, 1000.0, true)?;
         check("first-scan-timeout-s", self.first_scan_timeout_s, 1.0, 600.0, false)?;
-        if self.mode != Mode::Rt && (self.policy != Policy::Fifo || self.pinning != Pinning::Units) {
+        if !self.mode.realtime() && (self.policy != Policy::Fifo || self.pinning != Pinning::Units) {
             return Err(format!(
-                "--policy and --pinning set the real-time settings of --mode rt; --mode {} runs the robot at \
-                 SCHED_OTHER",
+                "--policy and --pinning set the real-time settings of --mode rt and rt-idle; --mode {} runs the \
+                 robot at SCHED_OTHER",
                 format!("{:?}", self.mode).to_lowercase()
             ));
         }
@@ -211,6 +221,10 @@ pub struct LatencyReport {
     /// [`MISSES_LISTED`]) with what its cause rests on.
     pub misses_by_cause: std::collections::BTreeMap<&'static str, u64>,
     pub misses: Vec<NamedMiss>,
+    /// The `mapper_tile` samples over 1 ms (the first 4 096): seconds into
+    /// the measurement and latency, ms; where in time the tail lies (a
+    /// period, a burst, the host's steal).
+    pub mapper_tile_tail: Vec<[f64; 2]>,
     /// Why the run ended before its time, if it did.
     pub ended_early: Option<String>,
     pub warnings: Vec<String>,
@@ -283,18 +297,42 @@ pub fn format_table(r: &LatencyReport) -> String {
             each.join(", ")
         );
     }
+    if let Some(stats) = r.group.launcher_summary.as_ref().and_then(|j| j.get("mapper_stats")) {
+        // The mapper's own split of its latency (mapper_stats.json), where
+        // this build of the mapper writes it.
+        let part = |key: &str| {
+            let h = stats.get(key)?;
+            Some(format!(
+                "{} p50 / p99.9 / max {} / {} / {} µs",
+                key,
+                h.get("p50_us")?,
+                h.get("p99_9_us")?,
+                h.get("max_us")?
+            ))
+        };
+        let parts: Vec<String> = ["latency_receive_to_wake_us", "latency_processing_us", "latency_checkpoint_us"]
+            .iter()
+            .filter_map(|k| part(k))
+            .collect();
+        if !parts.is_empty() {
+            let _ = writeln!(s, "mapper loop: {}", parts.join("; "));
+        }
+    }
     if let Some(st) = &r.steal {
         let misses: Vec<String> = st.in_1s_before_each_miss_ms.iter().map(|v| format!("{v:.0}")).collect();
         let _ = writeln!(
             s,
             "VM steal: {:.0} ms ({:.2} % of CPU time), in {:.0} % of the seconds, per second median {:.1} / max \
-             {:.0} ms; in the second before each missed deadline (ms): [{}]",
+             {:.0} ms; in the second before each missed deadline (ms): [{}]; mapper_tile samples over 1 ms: {}, \
+             {} of them with as much steal in the second before",
             st.total_ms,
             st.percent_of_cpu_time,
             st.seconds_with_steal_percent,
             st.median_in_1s_ms,
             st.max_in_1s_ms,
-            misses.join(", ")
+            misses.join(", "),
+            st.tail_samples,
+            st.tail_samples_with_steal
         );
     }
     if !r.misses.is_empty() {
@@ -550,10 +588,7 @@ pub fn run(args: &LatencyArgs) -> Result<LatencyReport> {
     // UART keep time whatever the host's scheduler does, so it runs above the
     // robot processes even where they run SCHED_OTHER (idle, hog).
     let sim_fifo_priority = project_rt.fifo_priority.values().max().map(|p| (p + 10).min(99));
-    let realtime = match args.mode {
-        Mode::Rt => Some(project_rt),
-        _ => None,
-    };
+    let realtime = args.mode.realtime().then_some(project_rt);
     let robot = world::bench_robot_config(
         template,
         // Short: iceoryx2's event sockets live under it (108-byte limit).
@@ -572,7 +607,7 @@ pub fn run(args: &LatencyArgs) -> Result<LatencyReport> {
     // The hog, bounded by its own timeout.
     let total = Duration::from_secs_f64(duration_s + 60.0);
     let mut hog = match args.mode {
-        Mode::Idle => None,
+        Mode::Idle | Mode::RtIdle => None,
         Mode::Hog | Mode::Rt => Some(Hog::start(&system::ensure_stress_ng()?, machine.nproc, total)?),
     };
     let hog_command = hog.as_ref().map(|h| h.command.clone());
@@ -630,8 +665,8 @@ pub fn run(args: &LatencyArgs) -> Result<LatencyReport> {
             tolerance_ms: args.tolerance_ms,
             motion: if args.hold_still { "still" } else { "back and forth, 4 m legs at 0.25 m/s" },
             hog: hog_command,
-            policy: (args.mode == Mode::Rt).then_some(args.policy),
-            pinning: (args.mode == Mode::Rt).then_some(args.pinning),
+            policy: args.mode.realtime().then_some(args.policy),
+            pinning: args.mode.realtime().then_some(args.pinning),
         },
         group: GroupInfo {
             run_dir: run_dir.display().to_string(),
@@ -648,6 +683,11 @@ pub fn run(args: &LatencyArgs) -> Result<LatencyReport> {
         steal,
         misses_by_cause,
         misses,
+        mapper_tile_tail: collector
+            .tail()
+            .iter()
+            .map(|&(at, ns)| [at.saturating_sub(measured_from_ns) as f64 / 1e9, ns as f64 / 1e6])
+            .collect(),
         ended_early,
         warnings,
     })
@@ -905,7 +945,7 @@ fn measure(
         log.sample(monotonic_ns());
         let nproc = std::thread::available_parallelism().map_or(1, usize::from);
         let miss_times: Vec<u64> = collector.misses().iter().map(|m| m.at_ns).collect();
-        log.summary(cpu_start.0, cpu_stop_ns.max(cpu_start.0), nproc, &miss_times)
+        log.summary(cpu_start.0, cpu_stop_ns.max(cpu_start.0), nproc, &miss_times, collector.tail())
     });
     if let Some(me) = system::scheduling_of(std::process::id(), "tilt3d-bench") {
         processes.push(me);
@@ -987,7 +1027,9 @@ mod tests {
                 }],
                 cpu: vec![CpuUse { name: "tilt3d-scanner".into(), pid: 7, percent_of_one_core: 1.5 }],
                 group_cpu_percent_of_one_core: 1.5,
-                launcher_summary: None,
+                launcher_summary: Some(serde_json::json!({"mapper_stats": {
+                    "latency_processing_us": {"p50_us": 600, "p99_9_us": 4000, "max_us": 9000}
+                }})),
             },
             stages: c.stages(),
             counts: c.counts(),
@@ -998,6 +1040,9 @@ mod tests {
                 median_in_1s_ms: 0.0,
                 seconds_with_steal_percent: 12.0,
                 in_1s_before_each_miss_ms: vec![38.0],
+                tail_samples: 20,
+                tail_samples_with_steal: 12,
+                per_second_ms: vec![0.0, 38.0],
             }),
             misses_by_cause: [("host steal", 1), ("late wake-up", 0)].into_iter().collect(),
             misses: vec![NamedMiss {
@@ -1008,6 +1053,7 @@ mod tests {
                 cause: MissCause::HostSteal,
                 evidence: "38 ms stolen in the second before, 9.0 ms late".into(),
             }],
+            mapper_tile_tail: vec![[3.25, 2.5]],
             ended_early: None,
             warnings: vec!["w1".into()],
         };
@@ -1024,6 +1070,9 @@ mod tests {
         let t = format_table(&report);
         assert!(t.contains("ipc_hop_scan") && t.contains("SCHED_FIFO") && t.contains("warning: w1"), "{t}");
         assert!(t.contains("VM steal: 120 ms") && t.contains("missed deadline (ms): [38]"), "{t}");
+        assert!(t.contains("over 1 ms: 20, 12 of them"), "{t}");
+        assert!(t.contains("mapper loop: latency_processing_us p50 / p99.9 / max 600 / 4000 / 9000 µs"), "{t}");
+        assert_eq!(j["steal"]["tail_samples_with_steal"], 12);
         assert_eq!(j["steal"]["in_1s_before_each_miss_ms"][0], 38.0);
         assert!(t.contains("missed deadlines by cause: host steal 1, late wake-up 0"), "{t}");
         assert!(t.contains("RequestLate") && t.contains("host steal: 38 ms stolen"), "{t}");

@@ -110,6 +110,15 @@ pub struct StealSummary {
     pub seconds_with_steal_percent: f64,
     /// Per missed deadline: steal in the second up to its detection, ms.
     pub in_1s_before_each_miss_ms: Vec<f64>,
+    /// Tail samples (scan i+1 received → tile published over 1 ms) the
+    /// bench recorded, and those of them with at least their own latency
+    /// of steal in the second up to them: the host's share of the tail, by
+    /// the rule the missed deadlines are named with.
+    pub tail_samples: usize,
+    pub tail_samples_with_steal: usize,
+    /// Steal in each whole second of the measurement, in order, ms (to set
+    /// the `mapper_tile_tail` against).
+    pub per_second_ms: Vec<f64>,
 }
 
 impl StealLog {
@@ -141,13 +150,22 @@ impl StealLog {
     }
 
     /// The summary over [`from_ns`, `to_ns`] on `cpus` CPUs, with the steal
-    /// before each of `miss_times_ns`.
-    pub fn summary(&self, from_ns: u64, to_ns: u64, cpus: usize, miss_times_ns: &[u64]) -> StealSummary {
+    /// before each of `miss_times_ns` and how much of the `tail` (stamp,
+    /// latency ns) had as much steal in the second up to it.
+    pub fn summary(
+        &self,
+        from_ns: u64,
+        to_ns: u64,
+        cpus: usize,
+        miss_times_ns: &[u64],
+        tail: &[(u64, u64)],
+    ) -> StealSummary {
         const S: u64 = 1_000_000_000;
         let ms = |ns: u64| ns as f64 / 1e6;
         let total = self.steal_ns(from_ns, to_ns).unwrap_or(0);
-        let mut per_s: Vec<u64> =
+        let in_order: Vec<u64> =
             (from_ns..=to_ns.saturating_sub(S)).step_by(S as usize).filter_map(|t| self.steal_ns(t, t + S)).collect();
+        let mut per_s = in_order.clone();
         per_s.sort_unstable();
         StealSummary {
             total_ms: ms(total),
@@ -161,6 +179,12 @@ impl StealLog {
                 .iter()
                 .map(|&t| self.steal_ns(t.saturating_sub(S), t).map_or(f64::NAN, ms))
                 .collect(),
+            tail_samples: tail.len(),
+            tail_samples_with_steal: tail
+                .iter()
+                .filter(|&&(t, latency)| self.steal_ns(t.saturating_sub(S), t).is_some_and(|st| st >= latency))
+                .count(),
+            per_second_ms: in_order.iter().map(|&v| ms(v)).collect(),
         }
     }
 }
@@ -402,13 +426,20 @@ mod tests {
         // 10 s at 4 samples/s; 50 ms of steal between 5.0 and 5.25 s only.
         let samples = (0..=40u64).map(|k| (k * s / 4, if k >= 21 { 50_000_000 } else { 0 })).collect();
         let log = StealLog { samples, hz: 100 };
-        let sum = log.summary(0, 10 * s, 2, &[5 * s + s / 2, 8 * s]);
+        // Tail samples: 3 ms at 5.5 s (50 ms of steal in the second up to
+        // it), 3 ms at 8 s (none), 60 ms at 5.9 s (more than the steal).
+        let tail = [(5 * s + s / 2, 3_000_000), (8 * s, 3_000_000), (5 * s + 9 * s / 10, 60_000_000)];
+        let sum = log.summary(0, 10 * s, 2, &[5 * s + s / 2, 8 * s], &tail);
+        assert_eq!((sum.tail_samples, sum.tail_samples_with_steal), (3, 1));
         assert_eq!(sum.total_ms, 50.0);
         assert!((sum.percent_of_cpu_time - 0.25).abs() < 1e-9, "{}", sum.percent_of_cpu_time);
         assert_eq!((sum.max_in_1s_ms, sum.median_in_1s_ms), (50.0, 0.0));
         // 10 whole seconds in [0, 10 s]: [5 s, 6 s] is the one with steal.
         assert!((sum.seconds_with_steal_percent - 10.0).abs() < 1e-9, "{}", sum.seconds_with_steal_percent);
         assert_eq!(sum.in_1s_before_each_miss_ms, vec![50.0, 0.0]);
+        assert_eq!(sum.per_second_ms.len(), 10);
+        assert_eq!(sum.per_second_ms[5], 50.0);
+        assert_eq!(sum.per_second_ms.iter().sum::<f64>(), 50.0);
     }
 
     use super::*;

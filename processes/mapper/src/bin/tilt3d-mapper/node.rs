@@ -93,7 +93,7 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
     let deadline = Duration::from_millis(cfg.ipc.deadline_ms);
     let guard = waitset.attach_deadline(scans.listener(), deadline).context("attaching the scan listener")?;
 
-    let mut latency = LatencyHistogram::new();
+    let mut latency = Latencies::default();
     let mut overload = Overload { budget_ns: (cfg.mapper.cycle_budget_ms * 1e6) as u64, overruns: 0 };
     let checkpoint_period = Duration::from_secs_f64(cfg.mapper.checkpoint_period_s);
     let mut last_checkpoint = Instant::now();
@@ -185,6 +185,7 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
         if backlog > 0 {
             first_batch = false;
         }
+        let mut woken = true;
         for scan in &scan_batch[first..] {
             // A restarted mapper receives the scanner's history: skip what
             // its checkpoint already holds.
@@ -193,6 +194,12 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
                 continue;
             }
             let t0 = monotonic_ns();
+            if woken {
+                // Only the batch's first scan: the later ones also waited
+                // for the scans before them.
+                latency.wake.record_ns(t0.saturating_sub(scan.host_receive_stamp_ns));
+                woken = false;
+            }
             if !opts.inject_delay.is_zero() {
                 std::thread::sleep(opts.inject_delay);
             }
@@ -227,7 +234,8 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
             v.stamp_ns = monotonic_ns();
             verdicts.publish(&v)?;
             verdict_seq += 1;
-            latency.record_ns(v.stamp_ns.saturating_sub(scan.host_receive_stamp_ns));
+            latency.receive_to_publish.record_ns(v.stamp_ns.saturating_sub(scan.host_receive_stamp_ns));
+            latency.processing.record_ns(v.stamp_ns.saturating_sub(t0));
             overload.after_scan(&mut mapper, monotonic_ns() - t0, backlog);
         }
         if missed && !woke_by_scan {
@@ -243,7 +251,10 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
 
         if last_checkpoint.elapsed() >= checkpoint_period {
             last_checkpoint = Instant::now();
-            if let Err(e) = resume::save(&mapper, last_done, &ckpt_path, &mut checkpoint_buf) {
+            let started_ns = monotonic_ns();
+            let saved = resume::save(&mapper, last_done, &ckpt_path, &mut checkpoint_buf);
+            latency.checkpoint.record_ns(monotonic_ns().saturating_sub(started_ns));
+            if let Err(e) = saved {
                 checkpoint_failures += 1;
                 tracing::error!(error = %format!("{e:#}"), "checkpoint failed");
             }
@@ -255,7 +266,7 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
             tracing::error!(error = %format!("{e:#}"), "map export failed");
         }
         let c = *mapper.counters();
-        let lat = latency.summary();
+        let lat = latency.receive_to_publish.summary();
         heartbeat.tick(&[
             ("scans", last_done.scans_processed_total),
             ("cells", tile_known),
@@ -299,6 +310,20 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
     }
 }
 
+/// The loop's latency histograms for mapper_stats.json: scan i+1 received
+/// (the scanner's stamp) → verdict of scan i published, split into the
+/// part before the loop takes the scan (transport and wake-up: the host's
+/// scheduling) and the loop's own work (state, mapping, tile, verdict).
+#[derive(Default)]
+struct Latencies {
+    receive_to_publish: LatencyHistogram,
+    wake: LatencyHistogram,
+    processing: LatencyHistogram,
+    /// The periodic checkpoint (encode, write, fsync, rename), in the loop:
+    /// one longer than the cycle's slack delays the next scan.
+    checkpoint: LatencyHistogram,
+}
+
 /// Counters of the process loop (not the mapping core) for mapper_stats.json.
 #[derive(Debug, Clone, Copy, Default)]
 struct LoopStats {
@@ -315,7 +340,7 @@ fn write_export(
     mapper: &Mapper,
     cfg: &RobotConfig,
     beams: Option<&BeamLog>,
-    latency: &LatencyHistogram,
+    latency: &Latencies,
     l: LoopStats,
 ) -> Result<()> {
     let staged = tilt3d_files::StagedDir::begin(&cfg.mapper.export_dir)?;
@@ -326,12 +351,18 @@ fn write_export(
         log.write(dir)?;
     }
     let c = mapper.counters();
-    let lat = latency.summary();
+    let summary = |h: &LatencyHistogram| {
+        let s = h.summary();
+        serde_json::json!({
+            "count": s.count, "p50_us": s.p50_us, "p99_us": s.p99_us,
+            "p99_9_us": s.p999_us, "max_us": s.max_us, "mean_us": (s.mean_us * 10.0).round() / 10.0,
+        })
+    };
     let stats = serde_json::json!({
-        "latency_receive_to_publish_us": {
-            "count": lat.count, "p50_us": lat.p50_us, "p99_us": lat.p99_us,
-            "p99_9_us": lat.p999_us, "max_us": lat.max_us, "mean_us": (lat.mean_us * 10.0).round() / 10.0,
-        },
+        "latency_receive_to_publish_us": summary(&latency.receive_to_publish),
+        "latency_receive_to_wake_us": summary(&latency.wake),
+        "latency_processing_us": summary(&latency.processing),
+        "latency_checkpoint_us": summary(&latency.checkpoint),
         "scans_received": c.scans_received,
         "scans_processed": l.scans_total,
         "scans_processed_this_instance": c.scans_processed,
