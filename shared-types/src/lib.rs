@@ -292,6 +292,25 @@ const _: () = assert!(core::mem::size_of::<TurntableState>() == 56);
 const _: () = assert!(core::mem::align_of::<TurntableState>() == 8);
 
 /// Bits of [`PoseStamped::flags`].
+/// Wraps an angle in degrees to (−180°, 180°]: the convention of every
+/// heading on the wire (`PoseStamped::heading_deg`,
+/// `GridTile::robot_heading_cdeg`) and of the angle differences computed
+/// from them.
+#[inline]
+pub fn wrap_deg(a: f64) -> f64 {
+    // For |a| < 360 the remainder a % 360 is a itself (fmod is exact), so
+    // `rem_euclid` reduces to the branch below; this skips the libm fmod
+    // (twice per beam in the pose interpolation) with the identical result.
+    // (`rem_euclid` is std's, this crate is no_std: the same two steps.)
+    let r = if a.abs() < 360.0 {
+        if a < 0.0 { a + 360.0 } else { a }
+    } else {
+        let q = a % 360.0;
+        if q < 0.0 { q + 360.0 } else { q }
+    };
+    if r > 180.0 { r - 360.0 } else { r }
+}
+
 pub mod pose_flags {
     /// Odometry is being received; clear when the base device is silent.
     pub const VALID: u32 = 1 << 0;
@@ -565,8 +584,10 @@ impl TurntableReply {
 
 #[cfg(test)]
 mod tests {
+    extern crate std;
     use super::*;
     use core::mem::{offset_of, size_of};
+    use std::vec;
 
     /// Pins the byte layout: any reordering or resizing fails here first,
     /// and must come with a WIRE_VERSION bump.
@@ -729,6 +750,28 @@ mod tests {
         p.last_beam_stamp_ns = 6_666_667;
         assert_eq!(p.beam_stamp_ns(180), 6_666_667);
         assert!((p.beam_stamp_ns(90) as i64 - 3_333_333).abs() <= 1);
+    }
+
+    #[test]
+    fn fast_wrap_equals_rem_euclid() {
+        let reference = |a: f64| {
+            let r = a.rem_euclid(360.0);
+            if r > 180.0 { r - 360.0 } else { r }
+        };
+        let mut vals = vec![0.0, -0.0, 180.0, -180.0, 359.999, -359.999, 360.0, -360.0, 540.0, -1e-10, 1e-300];
+        vals.extend([f64::NAN, f64::INFINITY, f64::MIN_POSITIVE, -f64::MIN_POSITIVE, 179.999_999_999_999_97]);
+        let mut s = 0x1234_5678u64;
+        for _ in 0..100_000 {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            let u = (s >> 11) as f64 / (1u64 << 53) as f64;
+            vals.push((u - 0.5) * 1500.0);
+            vals.push((u - 0.5) * 1e-6);
+        }
+        for a in vals {
+            assert_eq!(wrap_deg(a).to_bits(), reference(a).to_bits(), "{a:e}");
+        }
     }
 
     #[test]

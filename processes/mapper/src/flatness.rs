@@ -142,7 +142,7 @@ pub fn fill_tile(grid: &ElevationGrid, pose: &PlanarPose, tile: &mut GridTile) {
     let (m, n) = grid.cell_of(pose.x_m, pose.y_m).unwrap_or((0, 0));
     tile.robot_x_mm = (pose.x_m * 1000.0).round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32;
     tile.robot_y_mm = (pose.y_m * 1000.0).round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32;
-    tile.robot_heading_cdeg = (crate::history::wrap_deg(pose.heading_deg) * 100.0).round() as i32;
+    tile.robot_heading_cdeg = (tilt3d_shared_types::wrap_deg(pose.heading_deg) * 100.0).round() as i32;
     fill_tile_cells(grid, m - half, n - half, tile);
 }
 

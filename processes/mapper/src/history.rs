@@ -16,7 +16,7 @@
 //!   moving one would be a guess ([`StateMiss::NotYet`]);
 //! - a beam before the oldest kept sample is [`StateMiss::TooOld`].
 
-use tilt3d_shared_types::{PoseStamped, TurntableState, pose_flags, turntable_faults, turntable_flags};
+use tilt3d_shared_types::{PoseStamped, TurntableState, pose_flags, turntable_faults, turntable_flags, wrap_deg};
 
 /// Why a sample was refused.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
@@ -71,16 +71,6 @@ pub trait Sample: Copy {
     fn lerp(a: &Self, b: &Self, f: f64) -> Self::At;
     /// Whether holding this sample for a later instant is exact.
     fn is_still(&self) -> bool;
-}
-
-/// Wraps an angle in degrees to (−180, 180].
-#[inline]
-pub fn wrap_deg(a: f64) -> f64 {
-    // For |a| < 360 the remainder a % 360 is a itself (fmod is exact), so
-    // `rem_euclid` reduces to the branch below; this skips the libm fmod
-    // (twice per beam in the pose interpolation) with the identical result.
-    let r = if a.abs() < 360.0 { if a < 0.0 { a + 360.0 } else { a } } else { a.rem_euclid(360.0) };
-    if r > 180.0 { r - 360.0 } else { r }
 }
 
 /// `v as f64`, through the signed conversion (one instruction on x86-64,
@@ -459,28 +449,6 @@ mod tests {
         lost.fault_bits = turntable_faults::DEVICE_LOST;
         assert_eq!(t.push(&lost), Err(PushError::Invalid));
         assert_eq!(t.push(&table(0, f64::INFINITY, 0.0, 0.0)), Err(PushError::NonFinite));
-    }
-
-    #[test]
-    fn fast_wrap_equals_rem_euclid() {
-        let reference = |a: f64| {
-            let r = a.rem_euclid(360.0);
-            if r > 180.0 { r - 360.0 } else { r }
-        };
-        let mut vals = vec![0.0, -0.0, 180.0, -180.0, 359.999, -359.999, 360.0, -360.0, 540.0, -1e-10, 1e-300];
-        vals.extend([f64::NAN, f64::INFINITY, f64::MIN_POSITIVE, -f64::MIN_POSITIVE, 179.999_999_999_999_97]);
-        let mut s = 0x1234_5678u64;
-        for _ in 0..100_000 {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            let u = (s >> 11) as f64 / (1u64 << 53) as f64;
-            vals.push((u - 0.5) * 1500.0);
-            vals.push((u - 0.5) * 1e-6);
-        }
-        for a in vals {
-            assert_eq!(wrap_deg(a).to_bits(), reference(a).to_bits(), "{a:e}");
-        }
     }
 
     #[test]

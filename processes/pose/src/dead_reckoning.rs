@@ -50,7 +50,8 @@
 use tilt3d_config::PoseConfig;
 use tilt3d_shared_types::{PoseStamped, pose_flags};
 
-use crate::protocol::{BaseSample, base_status, wrap_deg};
+use crate::protocol::{BaseSample, base_status};
+use tilt3d_shared_types::wrap_deg;
 
 /// The world pose the dead reckoning starts from (the first sample is
 /// taken to be taken there).

@@ -23,6 +23,7 @@
 //! | `roll_mdeg` | 0.001° | tilt sensor roll φ against the horizontal plane (Eq. 7 turns it into φ′) |
 //! | `status_hex` | – | [`base_status`] bits |
 
+use tilt3d_shared_types::wrap_deg;
 use tilt3d_turntable::serial_line::{FieldError, Fields, FrameBuf};
 
 /// Default baud rate of the base link.
@@ -60,11 +61,6 @@ pub enum SampleError {
     NonFinite(&'static str),
     #[error("{0} is outside its wire range")]
     OutOfRange(&'static str),
-}
-
-/// Wraps an angle into [−180°, 180°).
-pub fn wrap_deg(a: f64) -> f64 {
-    (a + 180.0).rem_euclid(360.0) - 180.0
 }
 
 fn quantise(name: &'static str, v: f64, per_unit: f64, limit: f64) -> Result<i64, SampleError> {

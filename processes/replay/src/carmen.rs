@@ -340,7 +340,7 @@ pub fn replay_carmen(
         let (speed_mps, yaw_rate_dps) = match k.checked_sub(1).map(|i| &scans[i]) {
             Some(p) => (
                 (s.x_m - p.x_m).hypot(s.y_m - p.y_m) / opts.scan_period_s,
-                tilt3d_mapper::history::wrap_deg(heading_deg - p.theta_rad.to_degrees()) / opts.scan_period_s,
+                tilt3d_shared_types::wrap_deg(heading_deg - p.theta_rad.to_degrees()) / opts.scan_period_s,
             ),
             None => (0.0, 0.0),
         };

@@ -23,7 +23,8 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use tilt3d_common::clock::{monotonic_ns, sleep_until_ns};
-use tilt3d_pose::protocol::{BaseSample, wrap_deg};
+use tilt3d_pose::protocol::BaseSample;
+use tilt3d_shared_types::wrap_deg;
 
 use crate::pty::{DeviceControl, DeviceHandle, PtyLink, garbage};
 use crate::{BaseTruth, BaseTruthSample};

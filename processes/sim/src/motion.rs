@@ -7,6 +7,7 @@
 //! `epoch_ns` (0 offline, the CLOCK_MONOTONIC start instant online).
 
 use tilt3d_config::{TurntableLimits, TurntableSegment};
+use tilt3d_shared_types::wrap_deg;
 use tilt3d_sim_devices::{BaseTruth, BaseTruthSample, TurntableTruth};
 
 use crate::frames::pitch_roll_on_plane_deg;
@@ -19,12 +20,6 @@ pub const BASE_TURN_RATE_DPS: f64 = 45.0;
 /// Seconds of scenario time at `stamp_ns`.
 pub fn scenario_time_s(stamp_ns: u64, epoch_ns: u64) -> f64 {
     stamp_ns.saturating_sub(epoch_ns) as f64 * 1e-9
-}
-
-/// Wraps an angle to (−180, 180].
-pub fn wrap_deg(a: f64) -> f64 {
-    let w = a.rem_euclid(360.0);
-    if w > 180.0 { w - 360.0 } else { w }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
