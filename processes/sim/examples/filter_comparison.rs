@@ -17,7 +17,7 @@
 use tilt3d_config::{FilterKind, RobotConfig};
 use tilt3d_sim::Scenario;
 use tilt3d_sim::metrics::Metrics;
-use tilt3d_sim::offline::{OfflineOptions, run_offline};
+use tilt3d_sim::offline::{OfflineOptions, run_offline, run_on_two_cores};
 
 const SEEDS: [u64; 5] = [1, 2, 3, 4, 5];
 
@@ -144,23 +144,10 @@ fn main() -> anyhow::Result<()> {
     }
     let kinds = settings(frontier);
     let jobs: Vec<(usize, usize)> = (0..worlds.len()).flat_map(|w| (0..kinds.len()).map(move |k| (w, k))).collect();
-    // Two workers: each run is single-threaded and deterministic.
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let results = std::sync::Mutex::new(Vec::new());
-    std::thread::scope(|sc| {
-        for _ in 0..2 {
-            sc.spawn(|| {
-                loop {
-                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                    let Some(&(w, k)) = jobs.get(i) else { break };
-                    let r = run(&worlds[w], &kinds[k].1);
-                    results.lock().expect("results").push((w, k, r));
-                }
-            });
-        }
+    let results = run_on_two_cores(jobs.len(), |i| {
+        let (w, k) = jobs[i];
+        (w, k, run(&worlds[w], &kinds[k].1))
     });
-    let mut results = results.into_inner().expect("results");
-    results.sort_by_key(|r| (r.0, r.1));
     println!("seeds {SEEDS:?} per row");
     println!(
         "| world | filter | mixed rejected | clean lost | pulse rejected | obstacles ≥ 5 cm marked | 3 cm box marked | false floor | RMSE cm |"

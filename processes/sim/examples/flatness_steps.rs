@@ -16,7 +16,7 @@
 use tilt3d_config::RobotConfig;
 use tilt3d_sim::Scenario;
 use tilt3d_sim::metrics::Metrics;
-use tilt3d_sim::offline::{OfflineOptions, run_offline};
+use tilt3d_sim::offline::{OfflineOptions, run_offline, run_on_two_cores};
 
 const SEEDS: [u64; 5] = [1, 2, 3, 4, 5];
 const WORLDS: [&str; 3] = ["obstacle-course", "rotating-table", "wall-corner"];
@@ -79,23 +79,10 @@ fn run(world: &str, robot: &RobotConfig) -> anyhow::Result<Score> {
 fn main() -> anyhow::Result<()> {
     let kinds = settings();
     let jobs: Vec<(usize, usize)> = (0..kinds.len()).flat_map(|k| (0..WORLDS.len()).map(move |w| (k, w))).collect();
-    // Two workers: each run is single-threaded and deterministic.
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let results = std::sync::Mutex::new(Vec::new());
-    std::thread::scope(|sc| {
-        for _ in 0..2 {
-            sc.spawn(|| {
-                loop {
-                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                    let Some(&(k, w)) = jobs.get(i) else { break };
-                    let r = run(WORLDS[w], &kinds[k].1);
-                    results.lock().expect("results").push((k, w, r));
-                }
-            });
-        }
+    let results = run_on_two_cores(jobs.len(), |i| {
+        let (k, w) = jobs[i];
+        (k, w, run(WORLDS[w], &kinds[k].1))
     });
-    let mut results = results.into_inner().expect("results");
-    results.sort_by_key(|r| (r.0, r.1));
     println!("seeds {SEEDS:?}; edge cells marked / observed, summed over the seeds");
     println!(
         "| setting | 3 cm box | 5 cm box | 8 cm box | 20 cm box | seeds with the 3 cm box marked | false floor: course / table / corner |"

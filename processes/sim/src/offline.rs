@@ -131,6 +131,33 @@ struct PendingTruth {
     label: Vec<u8>,
 }
 
+/// Runs `job(i)` for every i in 0..`jobs` on two worker threads (this
+/// machine kind's cores) and returns the results in job order. Each offline
+/// run is single-threaded and deterministic, so the results are those of
+/// running the jobs one after the other: the experiments' examples sweep
+/// seeds and settings with it.
+pub fn run_on_two_cores<T: Send>(jobs: usize, job: impl Fn(usize) -> T + Sync) -> Vec<T> {
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results = std::sync::Mutex::new(Vec::with_capacity(jobs));
+    std::thread::scope(|sc| {
+        for _ in 0..2 {
+            sc.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    if i >= jobs {
+                        break;
+                    }
+                    let r = job(i);
+                    results.lock().unwrap_or_else(std::sync::PoisonError::into_inner).push((i, r));
+                }
+            });
+        }
+    });
+    let mut results = results.into_inner().unwrap_or_else(std::sync::PoisonError::into_inner);
+    results.sort_by_key(|r| r.0);
+    results.into_iter().map(|(_, r)| r).collect()
+}
+
 /// Runs `scenario` offline and writes every output into `opts.out_dir`,
 /// replaced whole when the run is complete (a failed or killed run leaves the
 /// previous outputs as they were). Where the outputs go is checked before
@@ -341,7 +368,7 @@ pub fn run_offline(scenario: &Scenario, opts: &OfflineOptions) -> Result<Offline
     let mut metrics = score(scenario, &world, &beam_log, &truth_log, &export, counts);
     if let Some((pose, truth)) = last_pose {
         metrics.final_position_error_m = (pose.x_m - truth.x_m).hypot(pose.y_m - truth.y_m);
-        metrics.final_heading_error_deg = crate::motion::wrap_deg(pose.heading_deg - truth.heading_deg).abs();
+        metrics.final_heading_error_deg = tilt3d_shared_types::wrap_deg(pose.heading_deg - truth.heading_deg).abs();
     }
     let json = serde_json::to_string_pretty(&metrics).unwrap_or_default();
     let mpath = dir.join("metrics.json");
