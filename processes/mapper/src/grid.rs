@@ -213,11 +213,15 @@ fn step_gradient<const ZERO_BLIND: bool>(
         if hi - lo > threshold_m {
             for k in 0..8 {
                 // This cell at the foot of a step spread over the next two
-                // cells, and in the middle of one (the cell the edge runs
-                // through; DIRECTIONS[7 − k] is the opposite of k).
+                // cells.
                 let beyond = split_step(near[k] - h, far[k] - near[k]);
-                let across = split_step(h - near[7 - k], near[k] - h);
                 g = if beyond > g { beyond } else { g };
+            }
+            for k in 0..4 {
+                // This cell in the middle of one (the cell the edge runs
+                // through), once per axis: DIRECTIONS[7 − k] is the
+                // opposite of k, and the step read the other way is the same.
+                let across = split_step(h - near[7 - k], near[k] - h);
                 g = if across > g { across } else { g };
             }
         }
