@@ -5,25 +5,32 @@
 //! the scanner at −45° over a floor with boxes (σ = 1 cm range noise, 0.1 %
 //! pulse noise). Target: median ≤ 50 µs, the same within 10 % whether the map
 //! holds only the working area ("1 m²") or chunks spread over a 1 km × 1 km
-//! extent ("1 km²"), and in degraded mode. `edge_aware_1m2` is the same
+//! extent ("1 km²"), and in degraded mode. `nodding_1m2` is the same drive
+//! with the table nodding between −10° and −40° (the bundled obstacle
+//! course's kind of motion): each scan lands on cells the last one did not,
+//! so it changes some 200 cells and refreshes some 4 000 gradients, where
+//! the still table's scans mostly re-see settled cells. `edge_aware_1m2` is the same
 //! path with `[filter] kind = "edge-aware"` instead of the DAF: the filter's
 //! cost is its difference to `explored_1m2` in the same run. That
 //! difference also holds what the filters' different decisions cost
 //! downstream (a beam kept is a beam mapped), so `filter_stage` times the
 //! filter stage alone on the same three scans: the DAF's Eq. 10–11 test of
 //! every beam against the edge-aware filter's `prepare` and `judge`.
+//! `local_tile` fills the 100 × 100 tile published every cycle.
 
 #[path = "../tests/common/mod.rs"]
 mod common;
 
 use std::hint::black_box;
 
-use common::steady::{LOOP_SCANS, Steady};
+use bytemuck::Zeroable;
+use common::steady::{LOOP_SCANS, Nodding, Steady};
 use criterion::{Criterion, criterion_group, criterion_main};
 use tilt3d_config::{EdgeFilterConfig, FilterKind, RobotConfig};
 use tilt3d_mapper::Mapper;
 use tilt3d_mapper::daf::judge_beam;
 use tilt3d_mapper::edge_filter::EdgeAwareFilter;
+use tilt3d_shared_types::GridTile;
 
 /// Three consecutive 361-beam scans (cm): a floor whose range grows along
 /// the scan, a box edge at beams 150–200, ±1 cm noise, a pulse every 97
@@ -89,7 +96,9 @@ fn filter_stage(c: &mut Criterion) {
     g.finish();
 }
 
-fn warmed(spread_km: bool, filter: FilterKind) -> (Mapper, Steady) {
+/// A mapper warmed up on two loops of the drive; `nodding`: the table nods
+/// ([`Nodding`]) instead of holding −45°.
+fn warmed_with(spread_km: bool, filter: FilterKind, nodding: bool) -> (Mapper, Steady) {
     let mut cfg = RobotConfig::default();
     cfg.filter.kind = filter;
     let mut m = Mapper::new(&cfg).unwrap();
@@ -103,7 +112,8 @@ fn warmed(spread_km: bool, filter: FilterKind) -> (Mapper, Steady) {
             }
         }
     }
-    let mut s = Steady::new(&m.config().mount);
+    let mount = m.config().mount;
+    let mut s = if nodding { Steady::with_motion(&mount, &Nodding) } else { Steady::new(&mount) };
     for _ in 0..2 * LOOP_SCANS {
         s.step(&mut m);
     }
@@ -128,25 +138,27 @@ fn cpu_per_scan_us(m: &mut Mapper, s: &mut Steady) -> Option<f64> {
 }
 
 fn per_scan(c: &mut Criterion) {
-    for (name, spread, filter) in [
-        ("explored_1m2", false, FilterKind::Daf),
-        ("explored_1km2", true, FilterKind::Daf),
-        ("edge_aware_1m2", false, FilterKind::EdgeAware),
-    ] {
-        let (mut m, mut s) = warmed(spread, filter);
+    // (name, 1 km² spread, degraded, filter, nodding table)
+    let cases = [
+        ("explored_1m2", false, false, FilterKind::Daf, false),
+        ("explored_1km2", true, false, FilterKind::Daf, false),
+        ("degraded_1m2", false, true, FilterKind::Daf, false),
+        ("edge_aware_1m2", false, false, FilterKind::EdgeAware, false),
+        ("nodding_1m2", false, false, FilterKind::Daf, true),
+    ];
+    for &(name, spread, degraded, filter, nodding) in &cases {
+        if degraded {
+            continue;
+        }
+        let (mut m, mut s) = warmed_with(spread, filter, nodding);
         if let Some(us) = cpu_per_scan_us(&mut m, &mut s) {
             eprintln!("{name}: {us:.1} µs CPU per scan (mean of 1000, {} chunks)", m.grid().chunk_count());
         }
     }
     let mut g = c.benchmark_group("per_scan");
     g.sample_size(60);
-    for (name, spread, degraded, filter) in [
-        ("explored_1m2", false, false, FilterKind::Daf),
-        ("explored_1km2", true, false, FilterKind::Daf),
-        ("degraded_1m2", false, true, FilterKind::Daf),
-        ("edge_aware_1m2", false, false, FilterKind::EdgeAware),
-    ] {
-        let (mut m, mut s) = warmed(spread, filter);
+    for &(name, spread, degraded, filter, nodding) in &cases {
+        let (mut m, mut s) = warmed_with(spread, filter, nodding);
         m.set_degraded(degraded);
         eprintln!("{name}: {} chunks ({} MB)", m.grid().chunk_count(), m.grid().chunk_bytes() / 1_000_000);
         g.bench_function(name, |b| {
@@ -159,5 +171,18 @@ fn per_scan(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, per_scan, filter_stage);
+/// The 100 × 100 local tile the mapper publishes every cycle (Eq. 8
+/// quantisation of each cell), on the nodding drive's map.
+fn local_tile(c: &mut Criterion) {
+    let (m, _) = warmed_with(false, FilterKind::Daf, true);
+    let mut tile: Box<GridTile> = Box::new(GridTile::zeroed());
+    c.bench_function("local_tile", |b| {
+        b.iter(|| {
+            m.fill_local_tile(&mut tile);
+            black_box(&tile);
+        })
+    });
+}
+
+criterion_group!(benches, per_scan, filter_stage, local_tile);
 criterion_main!(benches);

@@ -229,11 +229,90 @@ fn step_gradient<const ZERO_BLIND: bool>(
     (g >= 0.0).then_some(g)
 }
 
+/// Sets bits `from..=to` of a bit row (`from` ≤ `to` < 64 · row words).
+#[inline]
+fn set_bits(row: &mut [u64], from: usize, to: usize) {
+    for (w, word) in row.iter_mut().enumerate().take(to / 64 + 1).skip(from / 64) {
+        let lo = if w == from / 64 { from % 64 } else { 0 };
+        let hi = if w == to / 64 { to % 64 } else { 63 };
+        *word |= (u64::MAX >> (63 - (hi - lo))) << lo;
+    }
+}
+
+/// Cells of a row whose Eq. 13 gradients [`gradient_group`] computes at once.
+const GRADIENT_GROUP: usize = 8;
+
+/// [`step_gradient`] for the `GRADIENT_GROUP` consecutive cells of a chunk
+/// row from local index `l`, all with their window inside the chunk, as
+/// stored gradients (NaN = none): the same operations in the same order per
+/// cell, laid out lane by lane so the compiler can run the lanes side by
+/// side (a scan refreshes some 4 000 gradients, docs/system.md §10).
+#[inline(always)]
+fn gradient_group<const ZERO_BLIND: bool>(
+    smooth: &[f32],
+    l: usize,
+    side: usize,
+    span: i32,
+    threshold_m: f32,
+) -> [f32; GRADIENT_GROUP] {
+    const G: usize = GRADIENT_GROUP;
+    let read = |v: f32| if ZERO_BLIND && v.is_nan() { 0.0 } else { v };
+    let lanes = |di: i32, dj: i32| -> [f32; G] {
+        let o = (l as isize + di as isize * side as isize + dj as isize) as usize;
+        let row: &[f32; G] = smooth[o..o + G].try_into().expect("G cells");
+        row.map(read)
+    };
+    let h = lanes(0, 0);
+    let mut g = [-1.0f32; G];
+    let (mut lo, mut hi) = (h, h);
+    let mut near = [[f32::NAN; G]; 8];
+    for (k, &(di, dj)) in DIRECTIONS.iter().enumerate() {
+        let b = lanes(di, dj);
+        for i in 0..G {
+            let d = (b[i] - h[i]).abs();
+            g[i] = if d > g[i] { d } else { g[i] };
+            lo[i] = if b[i] < lo[i] { b[i] } else { lo[i] };
+            hi[i] = if b[i] > hi[i] { b[i] } else { hi[i] };
+        }
+        near[k] = b;
+    }
+    if span >= 2 {
+        let mut far = [[f32::NAN; G]; 8];
+        for (k, &(di, dj)) in DIRECTIONS.iter().enumerate() {
+            let e = lanes(2 * di, 2 * dj);
+            for i in 0..G {
+                lo[i] = if e[i] < lo[i] { e[i] } else { lo[i] };
+                hi[i] = if e[i] > hi[i] { e[i] } else { hi[i] };
+            }
+            far[k] = e;
+        }
+        for i in 0..G {
+            if hi[i] - lo[i] > threshold_m {
+                for k in 0..8 {
+                    let beyond = split_step(near[k][i] - h[i], far[k][i] - near[k][i]);
+                    g[i] = if beyond > g[i] { beyond } else { g[i] };
+                }
+                for k in 0..4 {
+                    let across = split_step(h[i] - near[7 - k][i], near[k][i] - h[i]);
+                    g[i] = if across > g[i] { across } else { g[i] };
+                }
+            }
+        }
+    }
+    // g never holds a NaN (a NaN difference is never selected): below 0 = no known neighbour.
+    std::array::from_fn(|i| if h[i].is_nan() || g[i] < 0.0 { f32::NAN } else { g[i] })
+}
+
 /// Eq. 8 height quantisation ⌊z / step⌋, saturated to i16 (never the
 /// unknown code `i16::MIN`).
 pub fn height_steps(z_m: f64, step_m: f64) -> i16 {
-    let f = (z_m / step_m).floor();
-    f.clamp(f64::from(i16::MIN + 1), f64::from(i16::MAX)) as i16
+    // Clamped first, then ⌊·⌋ as truncation less one below a negative
+    // non-integer: the same value as `floor` then clamp, without the libm
+    // call `floor` is on x86-64's baseline (no rounding instruction), one per
+    // cell of the 100 × 100 tile filled every cycle. NaN stays 0.
+    let q = (z_m / step_m).clamp(f64::from(i16::MIN + 1), f64::from(i16::MAX));
+    let t = q as i32;
+    (if f64::from(t) > q { t - 1 } else { t }) as i16
 }
 
 const TOUCHED: u8 = 1;
@@ -241,7 +320,6 @@ const MEDIAN_DIRTY: u8 = 2;
 const SMOOTH_DIRTY: u8 = 4;
 const IN_BACKLOG: u8 = 8;
 const UPDATED: u8 = 16;
-const GRAD_DIRTY: u8 = 32;
 
 /// One chunk: per-cell arrays, row-major (local row = m mod side).
 #[derive(Debug, Clone)]
@@ -273,6 +351,12 @@ pub(crate) struct Chunk {
     /// under `Zero`, when a neighbouring chunk appears), so Eq. 14 and the
     /// front strip read it instead of recomputing it per cell and call.
     pub(crate) grad: Box<[f32]>,
+    /// Cells whose stored gradient this scan must refresh, one bit each,
+    /// row by row ([`ElevationGrid::grad_row_words`] words per row), so a
+    /// window is marked a row at a time and refreshed in row order.
+    grad_rows: Box<[u64]>,
+    /// Whether the chunk is in `ElevationGrid::grad_chunks` this scan.
+    grad_listed: bool,
     flags: Box<[u8]>,
     /// The chunk's 16 × 16 blocks (bit = block row · 16 + block column, 4 × 4
     /// cells each at the default 64-cell side) with a pending height within
@@ -286,7 +370,8 @@ impl Chunk {
     /// `zero_blind`: under `BlindAreaPolicy::Zero` every cell of a new chunk
     /// reads height 0, so its gradient starts at 0 (border cells are then
     /// refreshed against the neighbouring chunks).
-    fn new(cm: i32, cn: i32, cells: usize, zero_blind: bool) -> Self {
+    fn new(cm: i32, cn: i32, side: usize, zero_blind: bool) -> Self {
+        let cells = side * side;
         Self {
             cm,
             cn,
@@ -301,6 +386,8 @@ impl Chunk {
             smooth: vec![f32::NAN; cells].into_boxed_slice(),
             obstacle: vec![-1; cells].into_boxed_slice(),
             grad: vec![if zero_blind { 0.0 } else { f32::NAN }; cells].into_boxed_slice(),
+            grad_rows: vec![0; side * side.div_ceil(64)].into_boxed_slice(),
+            grad_listed: false,
             flags: vec![0; cells].into_boxed_slice(),
             hot: [[0; 4]; 2],
             slot: vec![0; cells].into_boxed_slice(),
@@ -475,9 +562,13 @@ pub struct ElevationGrid {
     /// The medians that changed (beyond ε) this scan.
     medians_changed: Vec<CellAt>,
     smooth_dirty: Vec<CellAt>,
-    /// Cells whose stored gradient must be recomputed: a smoothed height in
-    /// their 3 × 3 window may have changed this scan.
-    grad_dirty: Vec<CellAt>,
+    /// Chunks with cells whose stored gradient must be recomputed (their
+    /// `grad_rows`): a smoothed height in the cell's Eq. 13 window may have
+    /// changed this scan.
+    grad_chunks: Vec<u32>,
+    /// One chunk's smoothed heights with the ring its border cells' Eq. 13
+    /// windows reach ([`Self::fill_padded`]).
+    padded: Vec<f32>,
     backlog: Vec<(i32, i32)>,
     backlog_head: usize,
     backlog_len: usize,
@@ -515,9 +606,9 @@ impl ElevationGrid {
         // The union of windows is far smaller than this bound in practice; cap
         // it where the bound exceeds what a scan's seeds could ever cover.
         let smooth_cap = smooth_cap.min(seeds_cap * ((2 * rm + 1) + 2 * kernel.radius as usize).pow(2));
-        // Gradient windows reach their span further than the smoothed cells.
-        let grad_r = flatness.gradient_span_cells.clamp(1, 2) as usize;
-        let grad_cap = seeds_cap * ((2 * rm + 1) + 2 * kernel.radius as usize + 2 * grad_r).pow(2);
+        // A changed median's gradient window, being smaller than a chunk,
+        // reaches at most four chunks.
+        let grad_chunks_cap = 4 * median_cap;
         Self {
             grid: *grid,
             smoothing: *smoothing,
@@ -537,7 +628,8 @@ impl ElevationGrid {
             median_dirty: Vec::with_capacity(median_cap),
             medians_changed: Vec::with_capacity(median_cap),
             smooth_dirty: Vec::with_capacity(smooth_cap),
-            grad_dirty: Vec::with_capacity(grad_cap),
+            grad_chunks: Vec::with_capacity(grad_chunks_cap),
+            padded: vec![f32::NAN; (side as usize + 4).pow(2)],
             backlog: Vec::with_capacity(BACKLOG_CAPACITY),
             backlog_head: 0,
             backlog_len: 0,
@@ -626,7 +718,7 @@ impl ElevationGrid {
     fn alloc_chunk(&mut self, cm: i32, cn: i32, stats: &mut GridScanStats) -> usize {
         let idx = self.chunks.len();
         let zero_blind = self.zero_blind();
-        self.chunks.push(Chunk::new(cm, cn, (self.side * self.side) as usize, zero_blind));
+        self.chunks.push(Chunk::new(cm, cn, self.side as usize, zero_blind));
         self.index.insert((cm, cn), idx as u32);
         self.cache[Self::cache_slot(cm, cn)].set(CacheEntry { cm, cn, idx: idx as u32 + 1 });
         stats.chunks_allocated += 1;
@@ -1194,21 +1286,13 @@ impl ElevationGrid {
         // one (a superset of the cells whose window holds a changed height:
         // recomputing a gradient whose window did not change gives the same
         // value). Marked once every chunk the sums reach exists.
-        self.grad_dirty.clear();
         let reach = r + self.gradient_span();
         for k in 0..self.medians_changed.len() {
             let d = self.medians_changed[k];
             self.mark_gradient_window(d, reach);
         }
         // 4. Gradient (Eq. 13) of every cell whose window changed...
-        for k in 0..self.grad_dirty.len() {
-            let d = self.grad_dirty[k];
-            let (ci, l) = (d.ci as usize, d.l as usize);
-            let g = self.compute_gradient(ci, l, d.m, d.n);
-            let c = &mut self.chunks[ci];
-            c.grad[l] = g.unwrap_or(f32::NAN);
-            c.flags[l] &= !GRAD_DIRTY;
-        }
+        self.refresh_marked_gradients();
         // 5. ...and obstacle memory (Eq. 14) on the smoothed and observed
         //    cells: this scan's observation of them.
         let thr_m = self.threshold_m();
@@ -1241,38 +1325,130 @@ impl ElevationGrid {
         }
     }
 
-    /// Flags the existing cells of the window of radius `r` around `d` for a
-    /// gradient refresh.
+    /// Words of a chunk's `grad_rows` per row of cells.
+    #[inline]
+    fn grad_row_words(&self) -> usize {
+        (self.side as usize).div_ceil(64)
+    }
+
+    /// Puts chunk `ci` on this scan's list of chunks with gradients to refresh.
+    #[inline]
+    fn list_grad_chunk(&mut self, ci: usize) {
+        let c = &mut self.chunks[ci];
+        // The list's bound (see `new`) is never reached; the check keeps "no
+        // allocation" over completeness if it were.
+        if !c.grad_listed && self.grad_chunks.len() < self.grad_chunks.capacity() {
+            c.grad_listed = true;
+            self.grad_chunks.push(ci as u32);
+        }
+    }
+
+    /// Marks the existing cells of the window of radius `r` around `d` for a
+    /// gradient refresh, a row of the window at a time in each chunk it
+    /// overlaps.
     #[inline]
     fn mark_gradient_window(&mut self, d: CellAt, r: i32) {
-        let cells = ((2 * r + 1) * (2 * r + 1)) as usize;
-        // The list's bound (see `new`) is never reached; the checks keep
-        // "no allocation" over completeness if it were.
-        if self.inside(d.m, d.n, r) && self.grad_dirty.len() + cells <= self.grad_dirty.capacity() {
-            let side = self.side;
-            let c = &mut self.chunks[d.ci as usize];
-            for di in -r..r + 1 {
-                for dj in -r..r + 1 {
-                    let t = (d.l as i32 + di * side + dj) as usize;
-                    if c.flags[t] & GRAD_DIRTY == 0 {
-                        c.flags[t] |= GRAD_DIRTY;
-                        self.grad_dirty.push(CellAt { m: d.m + di, n: d.n + dj, ci: d.ci, l: t as u32 });
+        let wpr = self.grad_row_words();
+        let (m0, m1, n0, n1) = (d.m - r, d.m + r, d.n - r, d.n + r);
+        for cm in (m0 >> self.shift)..=(m1 >> self.shift) {
+            for cn in (n0 >> self.shift)..=(n1 >> self.shift) {
+                let Some(ci) = self.chunk_index(cm, cn) else { continue };
+                self.list_grad_chunk(ci);
+                let (bm, bn) = (cm << self.shift, cn << self.shift);
+                let (a0, a1) = ((m0 - bm).max(0) as usize, (m1 - bm).min(self.side - 1) as usize);
+                let (b0, b1) = ((n0 - bn).max(0) as usize, (n1 - bn).min(self.side - 1) as usize);
+                let rows = &mut self.chunks[ci].grad_rows;
+                for a in a0..=a1 {
+                    set_bits(&mut rows[a * wpr..(a + 1) * wpr], b0, b1);
+                }
+            }
+        }
+    }
+
+    /// Copies the smoothed heights of chunk `ci` with a ring `s` cells deep
+    /// from its neighbours into `self.padded` (row stride side + 2s), the
+    /// blind-area policy applied: an unknown cell of an existing chunk reads
+    /// 0 under `Zero`, a cell of no chunk stays NaN (as [`Self::gradient_m`]
+    /// reads them).
+    fn fill_padded(&mut self, ci: usize, s: usize) {
+        let side = self.side as usize;
+        let stride = side + 2 * s;
+        let zero_blind = self.zero_blind();
+        let (cm, cn) = (self.chunks[ci].cm, self.chunks[ci].cn);
+        let read = |v: f32| if zero_blind && v.is_nan() { 0.0 } else { v };
+        // Nine blocks: the chunk and its eight neighbours' strips.
+        for dcm in -1i32..=1 {
+            for dcn in -1i32..=1 {
+                // Rows and columns of the padded buffer this block fills, and
+                // where they start in the neighbour.
+                let span = |d: i32| match d {
+                    -1 => (0, s, side - s),
+                    0 => (s, side, 0),
+                    _ => (s + side, s, 0),
+                };
+                let (pr, rows, sr) = span(dcm);
+                let (pc, cols, sc) = span(dcn);
+                let src = if (dcm, dcn) == (0, 0) { Some(ci) } else { self.chunk_index(cm + dcm, cn + dcn) };
+                for i in 0..rows {
+                    let dst = &mut self.padded[(pr + i) * stride + pc..][..cols];
+                    match src {
+                        Some(k) => {
+                            let from = &self.chunks[k].smooth[(sr + i) * side + sc..][..cols];
+                            for (d, &v) in dst.iter_mut().zip(from) {
+                                *d = read(v);
+                            }
+                        }
+                        None => dst.fill(f32::NAN),
                     }
                 }
             }
-            return;
         }
-        for di in -r..r + 1 {
-            for dj in -r..r + 1 {
-                let (a, b) = (d.m + di, d.n + dj);
-                let Some((ci, t)) = self.locate(a, b) else { continue };
-                let c = &mut self.chunks[ci];
-                if c.flags[t] & GRAD_DIRTY == 0 && self.grad_dirty.len() < self.grad_dirty.capacity() {
-                    c.flags[t] |= GRAD_DIRTY;
-                    self.grad_dirty.push(CellAt { m: a, n: b, ci: ci as u32, l: t as u32 });
+    }
+
+    /// Recomputes the stored gradient of every marked cell, row by row, a
+    /// [`GRADIENT_GROUP`] of cells at a time on the chunk's padded heights
+    /// (a group's unmarked cells get the value they already hold: the stored
+    /// gradients are current), and clears the marks.
+    fn refresh_marked_gradients(&mut self) {
+        const G: usize = GRADIENT_GROUP;
+        let (span, thr_m) = (self.gradient_span(), self.threshold_m());
+        let (side, wpr) = (self.side as usize, self.grad_row_words());
+        let s = span as usize;
+        let stride = side + 2 * s;
+        for k in 0..self.grad_chunks.len() {
+            let ci = self.grad_chunks[k] as usize;
+            self.chunks[ci].grad_listed = false;
+            self.fill_padded(ci, s);
+            let c = &mut self.chunks[ci];
+            for a in 0..side {
+                for w in 0..wpr {
+                    let mut bits = std::mem::take(&mut c.grad_rows[a * wpr + w]);
+                    while bits != 0 {
+                        // The group from the first marked cell, moved back to
+                        // end at the row's end.
+                        let ln = (w * 64 + bits.trailing_zeros() as usize).min(side - G);
+                        let out = gradient_group::<false>(&self.padded, (a + s) * stride + ln + s, stride, span, thr_m);
+                        c.grad[a * side + ln..][..G].copy_from_slice(&out);
+                        // The group's marks, in this word and the next.
+                        let (lo, hi) = (ln as i64 - (w * 64) as i64, (ln + G) as i64 - (w * 64) as i64);
+                        let keep_from = |x: i64| {
+                            if x <= 0 {
+                                u64::MAX
+                            } else if x >= 64 {
+                                0
+                            } else {
+                                u64::MAX << x
+                            }
+                        };
+                        bits &= !(keep_from(lo) & !keep_from(hi));
+                        if hi > 64 && w + 1 < wpr {
+                            c.grad_rows[a * wpr + w + 1] &= keep_from(hi - 64);
+                        }
+                    }
                 }
             }
         }
+        self.grad_chunks.clear();
     }
 
     /// The smoothed height of cell (m, n), metres, with the blind-area policy
@@ -1555,6 +1731,84 @@ mod tests {
         }
         g.end_scan(None, &mut st);
         st
+    }
+
+    /// The row kernel gives, cell for cell, what Eq. 13's per-cell form
+    /// gives, on a field of floor noise, steps of 1–8 cm, ramps and unknown
+    /// cells, for both spans and both blind-area readings.
+    #[test]
+    fn gradient_group_equals_the_per_cell_gradient() {
+        const SIDE: usize = 40;
+        let mut x = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f32 / (1u64 << 53) as f32
+        };
+        for field in 0..20 {
+            let mut h = vec![0f32; SIDE * SIDE];
+            for (l, v) in h.iter_mut().enumerate() {
+                let (m, n) = ((l / SIDE) as f32, (l % SIDE) as f32);
+                let step = if n > 10.0 + m * 0.3 { 0.01 * (1 + field % 8) as f32 } else { 0.0 };
+                let half = if (n - 10.0 - m * 0.3).abs() < 1.0 { -0.5 * step } else { 0.0 };
+                *v = step + half + 0.002 * m + 0.004 * (next() - 0.5);
+                if next() < 0.15 {
+                    *v = f32::NAN;
+                }
+            }
+            for span in [1, 2] {
+                for zero_blind in [false, true] {
+                    for m in 2..SIDE - 2 {
+                        for n0 in (2..SIDE - 2 - GRADIENT_GROUP).step_by(3) {
+                            let l = m * SIDE + n0;
+                            let group = if zero_blind {
+                                gradient_group::<true>(&h, l, SIDE, span, 0.04)
+                            } else {
+                                gradient_group::<false>(&h, l, SIDE, span, 0.04)
+                            };
+                            for (i, &g) in group.iter().enumerate() {
+                                let at = |di: i32, dj: i32| {
+                                    Some(h[((l + i) as isize + (di * SIDE as i32 + dj) as isize) as usize])
+                                };
+                                let one = if zero_blind {
+                                    step_gradient::<true>(span, 0.04, at)
+                                } else {
+                                    step_gradient::<false>(span, 0.04, at)
+                                };
+                                assert_eq!(
+                                    g.to_bits(),
+                                    one.unwrap_or(f32::NAN).to_bits(),
+                                    "field {field} span {span} zero {zero_blind} cell {m},{}",
+                                    n0 + i
+                                );
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn height_steps_is_the_clamped_floor() {
+        let step = 0.02;
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        let mut values = vec![0.0, -0.0, 0.02, -0.02, -0.01, 0.01, 655.34, -655.34, 655.4, -655.4, 1e9, -1e9];
+        values.extend([f64::INFINITY, f64::NEG_INFINITY, f64::NAN, 0.02 * 32767.0, -0.02 * 32767.0]);
+        for _ in 0..100_000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            // ±700 m, beyond the i16 range of 2 cm steps, with exact multiples now and then.
+            let z = ((x >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 1400.0;
+            values.push(z);
+            values.push((z / step).round() * step);
+        }
+        for z in values {
+            let direct = (z / step).floor().clamp(f64::from(i16::MIN + 1), f64::from(i16::MAX)) as i16;
+            assert_eq!(height_steps(z, step), direct, "z = {z}");
+        }
     }
 
     #[test]

@@ -1,7 +1,8 @@
 //! The per-scan path allocates nothing in steady state (STANDARDS: hot path,
 //! no allocation): a counting global allocator around 400 scans of a robot
 //! driving over ground it has already mapped, with the strip verdict and the
-//! local tile each cycle.
+//! local tile each cycle; with the table still and with it nodding (every
+//! scan then changes cells and refreshes thousands of gradients).
 
 mod common;
 
@@ -9,7 +10,7 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use bytemuck::Zeroable;
-use common::steady::{LOOP_SCANS, Steady};
+use common::steady::{LOOP_SCANS, Nodding, Steady};
 use tilt3d_config::RobotConfig;
 use tilt3d_mapper::Mapper;
 use tilt3d_shared_types::GridTile;
@@ -42,8 +43,15 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn steady_state_scans_do_not_allocate() {
-    let mut m = Mapper::new(&RobotConfig::default()).unwrap();
-    let mut steady = Steady::new(&m.config().mount);
+    let m = Mapper::new(&RobotConfig::default()).unwrap();
+    let steady = Steady::new(&m.config().mount);
+    count_allocations(m, steady, "table still");
+    let m = Mapper::new(&RobotConfig::default()).unwrap();
+    let steady = Steady::with_motion(&m.config().mount, &Nodding);
+    count_allocations(m, steady, "table nodding");
+}
+
+fn count_allocations(mut m: Mapper, mut steady: Steady, what: &str) {
     let mut tile: Box<GridTile> = Box::new(GridTile::zeroed());
     // Warm-up: two loops map the ground (chunks allocate here) and fill the
     // histories' rings.
@@ -64,8 +72,8 @@ fn steady_state_scans_do_not_allocate() {
     COUNTING.store(false, Ordering::SeqCst);
     let n = ALLOCS.load(Ordering::SeqCst);
     assert_eq!(m.counters().scans_processed - before, 2 * LOOP_SCANS);
-    assert_eq!(m.grid().chunk_count(), chunks, "steady state: no new ground");
+    assert_eq!(m.grid().chunk_count(), chunks, "{what}: steady state, no new ground");
     assert!(verdicts > 0);
     assert!(m.counters().beams_used > 100_000);
-    assert_eq!(n, 0, "{n} allocations in {} steady-state scans", 2 * LOOP_SCANS);
+    assert_eq!(n, 0, "{what}: {n} allocations in {} steady-state scans", 2 * LOOP_SCANS);
 }

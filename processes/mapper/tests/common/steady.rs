@@ -1,7 +1,9 @@
 //! A periodic drive for steady-state measurements (no-alloc test, bench):
 //! the robot drives back and forth over 0.6 m at ≤ 0.24 m/s with the scanner
-//! at −45°, over a floor with boxes, with range noise and pulse noise; one
-//! loop of scans and state samples is generated up front, and replayed with
+//! at −45° (or, [`Nodding`], the table nodding between −10° and −40° as in
+//! the bundled obstacle course, so each scan lands on cells the last one did
+//! not), over a floor with boxes, with range noise and pulse noise; one loop
+//! of scans and state samples is generated up front, and replayed with
 //! consecutive sequence numbers and shifted times, so the replay costs only
 //! copies.
 #![allow(dead_code)]
@@ -40,6 +42,27 @@ impl Motion for BackAndForth {
     }
 }
 
+/// [`BackAndForth`] with the table nodding: pitch −25° ± 15°, four nods
+/// per loop (0.5 Hz, peak rate 47 °/s).
+pub struct Nodding;
+
+impl Motion for Nodding {
+    fn pose(&self, t_ns: u64) -> PoseStamped {
+        BackAndForth.pose(t_ns)
+    }
+    fn table(&self, t_ns: u64) -> TurntableState {
+        let w = 2.0 * std::f64::consts::PI * 4.0 / (LOOP_SCANS as f64 * SCAN_PERIOD_NS as f64 * 1e-9);
+        let t = t_ns as f64 * 1e-9;
+        TurntableState {
+            stamp_ns: t_ns,
+            pitch_deg: -25.0 + 15.0 * (w * t).sin(),
+            pitch_rate_dps: 15.0 * w * (w * t).cos(),
+            flags: turntable_flags::MOVING,
+            ..TurntableState::zeroed()
+        }
+    }
+}
+
 pub struct Steady {
     pub scans: Vec<ScanPacket>,
     /// State samples falling before each scan's receive time (after the previous one's).
@@ -54,14 +77,18 @@ pub fn scene() -> Scene {
 
 impl Steady {
     pub fn new(mount: &MountConfig) -> Self {
+        Self::with_motion(mount, &BackAndForth)
+    }
+
+    /// The loop of `m`'s scans and state samples.
+    pub fn with_motion(mount: &MountConfig, m: &impl Motion) -> Self {
         let scene = scene();
-        let m = BackAndForth;
         let mut rng = Rng(0x5eed);
         let noise = Noise { sigma_cm: 1.0, pulse_rate: 0.001 };
         let (mut scans, mut tables, mut poses) = (Vec::new(), Vec::new(), Vec::new());
         let (mut next_t, mut next_p) = (0u64, 0u64);
         for i in 0..LOOP_SCANS {
-            let s = make_scan(&scene, mount, &m, i, i * SCAN_PERIOD_NS, noise, &mut rng);
+            let s = make_scan(&scene, mount, m, i, i * SCAN_PERIOD_NS, noise, &mut rng);
             // Within one loop the states cover up to the last scan's receive time;
             // states are generated at loop-relative times.
             let until = s.host_receive_stamp_ns.min(LOOP_SCANS * SCAN_PERIOD_NS - 1);
