@@ -310,10 +310,16 @@ pub fn format_table(r: &LatencyReport) -> String {
                 h.get("max_us")?
             ))
         };
-        let parts: Vec<String> = ["latency_receive_to_wake_us", "latency_processing_us", "latency_checkpoint_us"]
-            .iter()
-            .filter_map(|k| part(k))
-            .collect();
+        let parts: Vec<String> = [
+            "latency_receive_to_wake_us",
+            "latency_processing_us",
+            "processing_cpu_us",
+            "latency_checkpoint_us",
+            "checkpoint_write_us",
+        ]
+        .iter()
+        .filter_map(|k| part(k))
+        .collect();
         if !parts.is_empty() {
             let _ = writeln!(s, "mapper loop: {}", parts.join("; "));
         }

@@ -10,6 +10,17 @@ pub fn monotonic_ns() -> u64 {
     (ts.tv_sec as u64) * 1_000_000_000 + ts.tv_nsec as u64
 }
 
+/// CPU time this thread has used, nanoseconds (CLOCK_THREAD_CPUTIME_ID):
+/// the work a loop did, without the time it was preempted, stolen by the
+/// host or asleep.
+pub fn thread_cpu_ns() -> u64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: `ts` is a valid, writable timespec; the calling thread's CPU clock always exists on Linux.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    debug_assert_eq!(rc, 0);
+    (ts.tv_sec as u64) * 1_000_000_000 + ts.tv_nsec as u64
+}
+
 /// Sleeps until the absolute CLOCK_MONOTONIC time `deadline_ns`. Absolute
 /// sleeps do not drift the way relative ones do (docs/iceoryx2-notes.md §1.8:
 /// `node.wait(40ms)` drifts to 40.3–40.7 ms periods).
@@ -36,6 +47,23 @@ mod tests {
             assert!(now >= last);
             last = now;
         }
+    }
+
+    #[test]
+    fn thread_cpu_time_counts_work_and_not_sleep() {
+        let t0 = thread_cpu_ns();
+        std::thread::sleep(std::time::Duration::from_millis(30));
+        let slept = thread_cpu_ns() - t0;
+        let t1 = thread_cpu_ns();
+        let mut x = 1u64;
+        let start = monotonic_ns();
+        while monotonic_ns() - start < 20_000_000 {
+            x = std::hint::black_box(x.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1));
+        }
+        let worked = thread_cpu_ns() - t1;
+        assert!(slept < 10_000_000, "30 ms asleep used {slept} ns of CPU");
+        // 20 ms of wall-clock work; a loaded machine may deschedule part of it.
+        assert!(worked > 2_000_000, "20 ms of work used only {worked} ns of CPU");
     }
 
     #[test]

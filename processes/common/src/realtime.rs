@@ -21,6 +21,20 @@ pub fn sched_policy(p: RealtimePolicy) -> libc::c_int {
     }
 }
 
+/// Puts the calling thread back at SCHED_OTHER (a thread inherits its
+/// creator's real-time policy): for work that may block on the disk, such as
+/// fsync, which must never hold up the real-time threads of its process.
+/// Where it cannot (it always may lower its own policy on Linux) the thread
+/// keeps its creator's settings, with a warning.
+pub fn demote_this_thread(what: &str) {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: valid sched_param; pid 0 is the calling thread.
+    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
+    if rc != 0 {
+        tracing::warn!(thread = what, error = %std::io::Error::last_os_error(), "could not put the thread at SCHED_OTHER");
+    }
+}
+
 /// Applies the settings for `role` to the calling thread; every thread it
 /// creates afterwards inherits them.
 pub fn apply(role: &str, cfg: &RealtimeConfig) -> RealtimeOutcome {

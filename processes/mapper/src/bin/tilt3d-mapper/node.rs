@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use iceoryx2::prelude::CallbackProgression;
-use tilt3d_common::clock::monotonic_ns;
+use tilt3d_common::clock::{monotonic_ns, thread_cpu_ns};
 use tilt3d_common::config::RobotConfig;
 use tilt3d_common::heartbeat::HeartbeatPublisher;
 use tilt3d_common::ipc::Ipc;
@@ -97,7 +97,8 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
     let mut overload = Overload { budget_ns: (cfg.mapper.cycle_budget_ms * 1e6) as u64, overruns: 0 };
     let checkpoint_period = Duration::from_secs_f64(cfg.mapper.checkpoint_period_s);
     let mut last_checkpoint = Instant::now();
-    let mut checkpoint_buf = Vec::new();
+    let mut checkpoints = resume::CheckpointWriter::spawn(ckpt_path.clone())?;
+    let mut checkpoints_busy = 0u64;
     let (mut tile_seq, mut verdict_seq) = (0u64, 0u64);
     let (mut skipped_replayed, mut missed_deadlines, mut producer_restarts) = (0u64, 0u64, 0u64);
     let (mut tile_known, mut tile_obstacles) = (0u64, 0u64);
@@ -114,6 +115,7 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
                 overruns: overload.overruns,
                 shed_scans,
                 missed_deadlines,
+                checkpoints_busy,
                 gate: *gate.counters(),
             }
         };
@@ -194,6 +196,7 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
                 continue;
             }
             let t0 = monotonic_ns();
+            let cpu0 = thread_cpu_ns();
             if woken {
                 // Only the batch's first scan: the later ones also waited
                 // for the scans before them.
@@ -236,6 +239,7 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
             verdict_seq += 1;
             latency.receive_to_publish.record_ns(v.stamp_ns.saturating_sub(scan.host_receive_stamp_ns));
             latency.processing.record_ns(v.stamp_ns.saturating_sub(t0));
+            latency.processing_cpu.record_ns(thread_cpu_ns().saturating_sub(cpu0));
             overload.after_scan(&mut mapper, monotonic_ns() - t0, backlog);
         }
         if missed && !woke_by_scan {
@@ -249,14 +253,29 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
             verdict_seq += 1;
         }
 
+        if let Some(outcome) = checkpoints.poll() {
+            match outcome {
+                Ok(took) => latency.checkpoint_write.record_ns(took.as_nanos() as u64),
+                Err(e) => {
+                    checkpoint_failures += 1;
+                    tracing::error!(error = %format!("{e:#}"), "checkpoint failed");
+                }
+            }
+        }
         if last_checkpoint.elapsed() >= checkpoint_period {
             last_checkpoint = Instant::now();
             let started_ns = monotonic_ns();
-            let saved = resume::save(&mapper, last_done, &ckpt_path, &mut checkpoint_buf);
-            latency.checkpoint.record_ns(monotonic_ns().saturating_sub(started_ns));
-            if let Err(e) = saved {
-                checkpoint_failures += 1;
-                tracing::error!(error = %format!("{e:#}"), "checkpoint failed");
+            match checkpoints.submit(&mapper, last_done) {
+                Ok(true) => latency.checkpoint.record_ns(monotonic_ns().saturating_sub(started_ns)),
+                Ok(false) => {
+                    // The disk is slower than the period: the next one tries again.
+                    checkpoints_busy += 1;
+                    tracing::debug!("checkpoint skipped: the last one is still being written");
+                }
+                Err(e) => {
+                    checkpoint_failures += 1;
+                    tracing::error!(error = %format!("{e:#}"), "checkpoint failed");
+                }
             }
         }
         if tilt3d_common::signals::take_usr1()
@@ -297,6 +316,11 @@ pub fn run(cfg: &RobotConfig, opts: Options) -> Result<()> {
     {
         let _ = log.push(report);
     }
+    let (last_write, mut checkpoint_buf) = checkpoints.finish();
+    if let Some(Err(e)) = last_write {
+        // The final checkpoint below supersedes it.
+        tracing::warn!(error = %format!("{e:#}"), "the last periodic checkpoint failed");
+    }
     // Both are attempted; either failing makes the exit non-zero, naming what is missing.
     let checkpoint = resume::save(&mapper, last_done, &ckpt_path, &mut checkpoint_buf);
     let export = write_export(&mapper, cfg, beam_log.as_ref(), &latency, loop_stats!());
@@ -319,9 +343,16 @@ struct Latencies {
     receive_to_publish: LatencyHistogram,
     wake: LatencyHistogram,
     processing: LatencyHistogram,
-    /// The periodic checkpoint (encode, write, fsync, rename), in the loop:
-    /// one longer than the cycle's slack delays the next scan.
+    /// The same work in this thread's CPU time: what the loop costs, without
+    /// the time it was preempted (by the higher-priority processes on its
+    /// core, the simulator among them) or stolen by the host.
+    processing_cpu: LatencyHistogram,
+    /// The periodic checkpoint's part in the loop (encoding the image and
+    /// handing it to the writer thread): one longer than the cycle's slack
+    /// would delay the next scan.
     checkpoint: LatencyHistogram,
+    /// Its write, fsync and rename on the writer thread (off the loop).
+    checkpoint_write: LatencyHistogram,
 }
 
 /// Counters of the process loop (not the mapping core) for mapper_stats.json.
@@ -331,6 +362,8 @@ struct LoopStats {
     overruns: u64,
     shed_scans: u64,
     missed_deadlines: u64,
+    /// Periodic checkpoints skipped because the last one was still being written.
+    checkpoints_busy: u64,
     gate: GateCounters,
 }
 
@@ -362,7 +395,9 @@ fn write_export(
         "latency_receive_to_publish_us": summary(&latency.receive_to_publish),
         "latency_receive_to_wake_us": summary(&latency.wake),
         "latency_processing_us": summary(&latency.processing),
+        "processing_cpu_us": summary(&latency.processing_cpu),
         "latency_checkpoint_us": summary(&latency.checkpoint),
+        "checkpoint_write_us": summary(&latency.checkpoint_write),
         "scans_received": c.scans_received,
         "scans_processed": l.scans_total,
         "scans_processed_this_instance": c.scans_processed,
@@ -381,6 +416,7 @@ fn write_export(
         "overruns": l.overruns,
         "shed_scans": l.shed_scans,
         "missed_deadlines": l.missed_deadlines,
+        "checkpoints_skipped_busy": l.checkpoints_busy,
         "late_state_samples": l.gate.late_samples,
         "late_state_samples_needed": l.gate.late_samples_needed,
         "early_release_scans": l.gate.early_release_scans,

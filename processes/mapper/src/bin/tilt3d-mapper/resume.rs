@@ -6,7 +6,10 @@
 //! Layout: `T3DMCK02` | last_receive_stamp_ns u64 LE | last_seq u64 LE |
 //! scans_processed_total u64 LE | map checkpoint bytes.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use tilt3d_config::CheckpointPolicy;
@@ -36,12 +39,90 @@ fn image(mapper: &Mapper, at: ResumePoint, buf: &mut Vec<u8>) {
 
 /// Writes the checkpoint atomically, encoded into `buf` (kept between
 /// checkpoints, so it grows with the map instead of being allocated each
-/// time). In the loop, not on a thread of its own: a writer thread (at
-/// SCHED_OTHER or SCHED_IDLE) measured no fewer missed cycles in the bench's
-/// idle mode (13 and 14 in 3 minutes, against 14 inline, same build).
+/// time), on the calling thread: the final checkpoint at exit.
 pub fn save(mapper: &Mapper, at: ResumePoint, path: &Path, buf: &mut Vec<u8>) -> Result<()> {
     image(mapper, at, buf);
     Ok(tilt3d_files::write_atomic(path, buf)?)
+}
+
+/// A finished background write: how long write, fsync and rename took, or
+/// why they failed.
+pub type WriteOutcome = Result<Duration>;
+
+/// The periodic checkpoints' writer: the loop encodes the image (its
+/// consistent copy of the map, a few ms) and hands the buffer to a thread
+/// of its own at SCHED_OTHER, which writes it atomically. In the loop, write,
+/// fsync and rename took 18 ms at the median and over the cycle's 39 ms of
+/// slack in 1 % of checkpoints (62 ms at most; `tilt3d-bench latency
+/// --mode rt-idle`, 583 checkpoints), each then delaying the next scan. Two
+/// buffers go back and forth, so nothing is allocated once they have
+/// grown to the map's size.
+pub struct CheckpointWriter {
+    to_writer: SyncSender<Vec<u8>>,
+    from_writer: Receiver<(Vec<u8>, WriteOutcome)>,
+    /// The buffer to encode the next checkpoint into; `None` while the
+    /// writer holds it.
+    spare: Option<Vec<u8>>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl CheckpointWriter {
+    /// Starts the writer thread for checkpoints at `path`.
+    pub fn spawn(path: PathBuf) -> Result<Self> {
+        let (to_writer, jobs) = sync_channel::<Vec<u8>>(1);
+        let (done, from_writer) = sync_channel::<(Vec<u8>, WriteOutcome)>(1);
+        let thread = std::thread::Builder::new()
+            .name("checkpoint".into())
+            .spawn(move || {
+                tilt3d_common::realtime::demote_this_thread("checkpoint");
+                for buf in jobs {
+                    let t0 = Instant::now();
+                    let outcome = tilt3d_files::write_atomic(&path, &buf).map(|()| t0.elapsed()).map_err(Into::into);
+                    if done.send((buf, outcome)).is_err() {
+                        break;
+                    }
+                }
+            })
+            .context("starting the checkpoint writer thread")?;
+        Ok(Self { to_writer, from_writer, spare: Some(Vec::new()), thread: Some(thread) })
+    }
+
+    /// The outcome of the write handed over last, once it has finished.
+    pub fn poll(&mut self) -> Option<WriteOutcome> {
+        let (buf, outcome) = self.from_writer.try_recv().ok()?;
+        self.spare = Some(buf);
+        Some(outcome)
+    }
+
+    /// Encodes the checkpoint of `mapper` at `at` and hands it to the
+    /// writer. `false`: the previous write has not finished, nothing was
+    /// encoded (the next period tries again).
+    pub fn submit(&mut self, mapper: &Mapper, at: ResumePoint) -> Result<bool> {
+        let Some(mut buf) = self.spare.take() else { return Ok(false) };
+        image(mapper, at, &mut buf);
+        self.to_writer.send(buf).map_err(|_| anyhow::anyhow!("the checkpoint writer thread has stopped"))?;
+        Ok(true)
+    }
+
+    /// Waits for the write in progress, stops the thread and returns the
+    /// outcome of that last write (if one was in progress) and a buffer for
+    /// the final checkpoint.
+    pub fn finish(mut self) -> (Option<WriteOutcome>, Vec<u8>) {
+        let last = if self.spare.is_none() {
+            self.from_writer.recv().ok().map(|(buf, outcome)| {
+                self.spare = Some(buf);
+                outcome
+            })
+        } else {
+            None
+        };
+        let Self { to_writer, thread, spare, .. } = self;
+        drop(to_writer);
+        if let Some(t) = thread {
+            let _ = t.join();
+        }
+        (last, spare.unwrap_or_default())
+    }
 }
 
 /// Restores a checkpoint into `mapper`: `None` when there is none; the
