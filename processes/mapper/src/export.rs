@@ -69,13 +69,12 @@ pub fn write_map_export(
     let mut elevation = vec![f32::NAN; rows * cols];
     let mut obstacle = vec![tilt3d_shared_types::OBSTACLE_UNKNOWN; rows * cols];
     let zero_blind = grid.smoothing.blind_area == tilt3d_config::BlindAreaPolicy::Zero;
-    grid.for_rect(m0, n0, rows, cols, |a, b, c, l| {
-        let mut z = c.smooth[l];
-        if z.is_nan() && zero_blind {
-            z = 0.0;
+    grid.for_rect(m0, n0, rows, cols, |a, b0, c, l0, len| {
+        let i0 = a * cols + b0;
+        for (e, &z) in elevation[i0..i0 + len].iter_mut().zip(&c.smooth[l0..l0 + len]) {
+            *e = if z.is_nan() && zero_blind { 0.0 } else { z };
         }
-        elevation[a * cols + b] = z;
-        obstacle[a * cols + b] = c.obstacle[l];
+        obstacle[i0..i0 + len].copy_from_slice(&c.obstacle[l0..l0 + len]);
     });
     npy::write(&dir.join("elevation.npy"), &[rows, cols], &elevation)?;
     npy::write(&dir.join("obstacle.npy"), &[rows, cols], &obstacle)?;

@@ -156,22 +156,66 @@ pub fn fill_tile_cells(grid: &ElevationGrid, m0: i32, n0: i32, tile: &mut GridTi
     tile.obstacle.fill(OBSTACLE_UNKNOWN);
     let step = grid.config().height_step_m;
     let zero_blind = grid.smoothing.blind_area == tilt3d_config::BlindAreaPolicy::Zero;
-    grid.for_rect(m0, n0, TILE_CELLS, TILE_CELLS, |a, b, c, l| {
-        let i = a * TILE_CELLS + b;
-        let mut z = c.smooth[l];
-        if z.is_nan() && zero_blind {
-            z = 0.0;
+    // Slice by slice, so the compiler can run the Eq. 8 divisions side by
+    // side: one per cell, they were most of the tile's cost.
+    grid.for_rect(m0, n0, TILE_CELLS, TILE_CELLS, |a, b0, c, l0, len| {
+        let i0 = a * TILE_CELLS + b0;
+        for (e, &z) in tile.elevation_steps[i0..i0 + len].iter_mut().zip(&c.smooth[l0..l0 + len]) {
+            let z = if z.is_nan() && zero_blind { 0.0 } else { z };
+            *e = if z.is_nan() { ELEVATION_UNKNOWN } else { height_steps(f64::from(z), step) };
         }
-        if !z.is_nan() {
-            tile.elevation_steps[i] = height_steps(f64::from(z), step);
-        }
-        tile.obstacle[i] = c.obstacle[l];
+        tile.obstacle[i0..i0 + len].copy_from_slice(&c.obstacle[l0..l0 + len]);
     });
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A tile cut across four chunks and past the mapped area holds, cell
+    /// for cell, what the grid's per-cell reads say (Eq. 8 steps, obstacle
+    /// memory, unknown outside), under both blind-area policies.
+    #[test]
+    fn a_tile_across_chunks_holds_each_cells_own_values() {
+        use bytemuck::Zeroable;
+        use tilt3d_config::{BlindAreaPolicy, GridConfig, SmoothingConfig};
+        for blind_area in [BlindAreaPolicy::Interpolate, BlindAreaPolicy::Zero] {
+            let smoothing = SmoothingConfig { blind_area, ..SmoothingConfig::default() };
+            let mut g = ElevationGrid::new(&GridConfig::default(), &smoothing, &FlatnessConfig::default(), 4000);
+            let cell = g.cell_m();
+            // Around the corner of four chunks at the origin, with gaps, a
+            // slope and a 12 cm box, heights on both sides of 0.
+            let mut st = crate::grid::GridScanStats::default();
+            g.begin_scan();
+            for i in -40..40 {
+                for j in -30..45 {
+                    if (i * 7 + j * 3) % 5 == 0 {
+                        continue;
+                    }
+                    let z = 0.004 * f64::from(i) - 0.003 * f64::from(j) + if (5..12).contains(&i) { 0.12 } else { 0.0 };
+                    g.add_point((f64::from(i) + 0.5) * cell, (f64::from(j) + 0.5) * cell, z, &mut st);
+                }
+            }
+            g.end_scan(None, &mut st);
+            g.set_obstacle(3, -2, 5);
+            let mut tile: Box<GridTile> = Box::new(GridTile::zeroed());
+            let (m0, n0) = (-70, -20);
+            fill_tile_cells(&g, m0, n0, &mut tile);
+            let mut known = 0;
+            for a in 0..TILE_CELLS {
+                for b in 0..TILE_CELLS {
+                    let (m, n) = (m0 + a as i32, n0 + b as i32);
+                    let i = a * TILE_CELLS + b;
+                    let want = g.elevation_steps(m, n).unwrap_or(ELEVATION_UNKNOWN);
+                    assert_eq!(tile.elevation_steps[i], want, "{blind_area:?} cell {m},{n}");
+                    assert_eq!(tile.obstacle[i], g.obstacle(m, n), "{blind_area:?} cell {m},{n}");
+                    known += usize::from(want != ELEVATION_UNKNOWN);
+                }
+            }
+            assert!(known > 3000, "{blind_area:?}: {known} known cells");
+            assert_eq!(tile.obstacle[(3 - m0) as usize * TILE_CELLS + (-2 - n0) as usize], 5);
+        }
+    }
 
     #[test]
     fn eq14_update_rule() {

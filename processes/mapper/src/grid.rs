@@ -1555,16 +1555,18 @@ impl ElevationGrid {
         count
     }
 
-    /// Calls `f(a, b, chunk, local)` for every cell of the rectangle
-    /// m ∈ [m0, m0+rows), n ∈ [n0, n0+cols) that lies in an allocated chunk,
-    /// chunk by chunk (tiles and exports).
+    /// Calls `f(a, b0, chunk, l0, len)` for every run of cells of the
+    /// rectangle m ∈ [m0, m0+rows), n ∈ [n0, n0+cols) that lies in one row
+    /// of an allocated chunk: rectangle cells (a, b0..b0+len) are the
+    /// chunk's local cells l0..l0+len. Chunk by chunk, a row at a time, so
+    /// callers work on slices (tiles and exports).
     pub(crate) fn for_rect(
         &self,
         m0: i32,
         n0: i32,
         rows: usize,
         cols: usize,
-        mut f: impl FnMut(usize, usize, &Chunk, usize),
+        mut f: impl FnMut(usize, usize, &Chunk, usize, usize),
     ) {
         if rows == 0 || cols == 0 {
             return;
@@ -1575,11 +1577,10 @@ impl ElevationGrid {
                 let Some(ci) = self.chunk_index(cm, cn) else { continue };
                 let c = &self.chunks[ci];
                 let (bm, bn) = (cm << self.shift, cn << self.shift);
+                let (g0, g1) = (n0.max(bn), n1.min(bn + self.side - 1));
                 for gm in m0.max(bm)..=m1.min(bm + self.side - 1) {
                     let row = ((gm - bm) * self.side) as usize;
-                    for gn in n0.max(bn)..=n1.min(bn + self.side - 1) {
-                        f((gm - m0) as usize, (gn - n0) as usize, c, row + (gn - bn) as usize);
-                    }
+                    f((gm - m0) as usize, (g0 - n0) as usize, c, row + (g0 - bn) as usize, (g1 - g0 + 1) as usize);
                 }
             }
         }
