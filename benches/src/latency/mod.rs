@@ -121,7 +121,17 @@ pub struct LatencyArgs {
     /// free to move to the other core when the host stalls one.
     #[arg(long, value_enum, default_value_t = Pinning::Units)]
     pub pinning: Pinning,
+    /// The simulator's CPUs, e.g. `1` (default: every CPU). The simulator
+    /// stands in for the hardware at a priority above the robot's, so its
+    /// own work (ray casting a scan, some 0.3 ms) preempts whatever robot
+    /// process shares its CPU; keeping it off the mapper's CPU tells that
+    /// apart from the robot's own latency.
+    #[arg(long, value_delimiter = ',')]
+    pub sim_cpus: Vec<usize>,
 }
+
+/// CPUs a `cpu_set_t` can name.
+const CPU_SETSIZE: usize = libc::CPU_SETSIZE as usize;
 
 /// `--policy`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize)]
@@ -164,6 +174,9 @@ impl LatencyArgs {
         check("warmup-seconds", self.warmup_seconds, 0.0, 120.0, false)?;
         check("tolerance-ms", self.tolerance_ms, 0.0, 1000.0, true)?;
         check("first-scan-timeout-s", self.first_scan_timeout_s, 1.0, 600.0, false)?;
+        if let Some(&c) = self.sim_cpus.iter().find(|&&c| c >= CPU_SETSIZE) {
+            return Err(format!("--sim-cpus {c} is not a CPU number (0..{CPU_SETSIZE})"));
+        }
         if !self.mode.realtime() && (self.policy != Policy::Fifo || self.pinning != Pinning::Units) {
             return Err(format!(
                 "--policy and --pinning set the real-time settings of --mode rt and rt-idle; --mode {} runs the \
@@ -189,6 +202,8 @@ pub struct LatencySettings {
     /// `rt` only: the robot processes' real-time policy and CPU pinning.
     pub policy: Option<Policy>,
     pub pinning: Option<Pinning>,
+    /// `--sim-cpus` (empty: every CPU).
+    pub sim_cpus: Vec<usize>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -629,7 +644,11 @@ pub fn run(args: &LatencyArgs) -> Result<LatencyReport> {
         .spawn()
         .context("starting tilt3d-launch")?;
 
-    let scheduling = Scheduling { realtime: realtime.as_ref(), sim_fifo_priority };
+    if let Some(&c) = args.sim_cpus.iter().find(|&&c| c >= machine.nproc) {
+        bail!("--sim-cpus {c}: this machine has CPUs 0..{}", machine.nproc);
+    }
+    let sim_cpus = (!args.sim_cpus.is_empty()).then_some(args.sim_cpus.as_slice());
+    let scheduling = Scheduling { realtime: realtime.as_ref(), sim_fifo_priority, sim_cpus };
     let outcome = measure(args, &plan, &robot, &scheduling, &mut launcher, &mut hog, &mut warnings);
 
     // Orderly stop: SIGINT is the launcher's Ctrl-C (stop in order, export, summary).
@@ -673,6 +692,7 @@ pub fn run(args: &LatencyArgs) -> Result<LatencyReport> {
             hog: hog_command,
             policy: args.mode.realtime().then_some(args.policy),
             pinning: args.mode.realtime().then_some(args.pinning),
+            sim_cpus: args.sim_cpus.clone(),
         },
         group: GroupInfo {
             run_dir: run_dir.display().to_string(),
@@ -742,6 +762,8 @@ struct Scheduling<'a> {
     realtime: Option<&'a RealtimeConfig>,
     /// The simulator's SCHED_FIFO priority, in every mode.
     sim_fifo_priority: Option<i32>,
+    /// `--sim-cpus`; `None`: every CPU.
+    sim_cpus: Option<&'a [usize]>,
 }
 
 /// Scheduling of the group's processes: sets SCHED_FIFO on the simulator
@@ -758,7 +780,8 @@ fn check_scheduling(launcher_pid: u32, scheduling: &Scheduling, warnings: &mut V
             scheduling.realtime.and_then(|rt| rt.fifo_priority.get(&role).map(|&p| (rt.policy, p)))
         };
         if let Some((policy, prio)) = wanted {
-            if s.policy == policy.sched_name() && s.priority == prio {
+            let sim_cpus_ok = role != "sim" || scheduling.sim_cpus.is_none_or(|c| s.cpus == c);
+            if s.policy == policy.sched_name() && s.priority == prio && sim_cpus_ok {
                 s.set_by = "process";
             } else {
                 if role != "sim" {
@@ -770,8 +793,9 @@ fn check_scheduling(launcher_pid: u32, scheduling: &Scheduling, warnings: &mut V
                     ));
                 }
                 let cpus = match scheduling.realtime {
-                    Some(rt) if role != "sim" => rt.cpus.get(&role).map(Vec::as_slice),
-                    _ => None,
+                    _ if role == "sim" => scheduling.sim_cpus,
+                    Some(rt) => rt.cpus.get(&role).map(Vec::as_slice),
+                    None => None,
                 };
                 match system::set_realtime(pid, policy, prio, cpus) {
                     Ok(()) => {
@@ -977,12 +1001,16 @@ mod tests {
             json: None,
             policy: Policy::Fifo,
             pinning: Pinning::Units,
+            sim_cpus: Vec::new(),
         }
     }
 
     #[test]
     fn argument_ranges_are_checked_and_named() {
         assert!(args().validated().is_ok());
+        assert!(LatencyArgs { sim_cpus: vec![1], ..args() }.validated().is_ok());
+        let e = LatencyArgs { sim_cpus: vec![1, 5000], ..args() }.validated().unwrap_err();
+        assert!(e.contains("--sim-cpus 5000"), "{e}");
         for (a, key) in [
             (LatencyArgs { seconds: 0.0, ..args() }, "--seconds"),
             (LatencyArgs { seconds: f64::INFINITY, ..args() }, "--seconds"),
@@ -1017,6 +1045,7 @@ mod tests {
                 hog: Some("stress-ng --cpu 2".into()),
                 policy: Some(Policy::Fifo),
                 pinning: Some(Pinning::Units),
+                sim_cpus: vec![1],
             },
             group: GroupInfo {
                 run_dir: "/r".into(),
