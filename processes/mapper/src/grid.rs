@@ -239,6 +239,50 @@ fn set_bits(row: &mut [u64], from: usize, to: usize) {
     }
 }
 
+/// One bit per cell of a chunk, row by row (`wpr` words per row): the cells
+/// a scan must revisit in one derived layer (Eq. 12 or Eq. 13), marked a
+/// window row at a time and visited in row order.
+#[derive(Debug, Clone)]
+struct CellMarks {
+    bits: Box<[u64]>,
+    /// Whether the chunk is on the grid's list of chunks with marks in this
+    /// layer, this scan.
+    listed: bool,
+}
+
+impl CellMarks {
+    fn new(side: usize) -> Self {
+        Self { bits: vec![0; side * side.div_ceil(64)].into_boxed_slice(), listed: false }
+    }
+
+    /// Marks cells `b0..=b1` of row `a`.
+    #[inline]
+    fn set_run(&mut self, wpr: usize, a: usize, b0: usize, b1: usize) {
+        set_bits(&mut self.bits[a * wpr..(a + 1) * wpr], b0, b1);
+    }
+
+    #[inline]
+    fn set(&mut self, wpr: usize, a: usize, b: usize) {
+        self.bits[a * wpr + b / 64] |= 1 << (b % 64);
+    }
+
+    #[inline]
+    fn get(&self, wpr: usize, a: usize, b: usize) -> bool {
+        self.bits[a * wpr + b / 64] & (1 << (b % 64)) != 0
+    }
+}
+
+/// Puts chunk `ci` on `list` (its marks' layer's list) once per scan. The
+/// lists' bounds (see `ElevationGrid::new`) are never reached; the check
+/// keeps "no allocation" over completeness if they were.
+#[inline]
+fn list_marked(marks: &mut CellMarks, list: &mut Vec<u32>, ci: usize) {
+    if !marks.listed && list.len() < list.capacity() {
+        marks.listed = true;
+        list.push(ci as u32);
+    }
+}
+
 /// Cells of a row whose Eq. 13 gradients [`gradient_group`] computes at once.
 const GRADIENT_GROUP: usize = 8;
 
@@ -317,7 +361,6 @@ pub fn height_steps(z_m: f64, step_m: f64) -> i16 {
 
 const TOUCHED: u8 = 1;
 const MEDIAN_DIRTY: u8 = 2;
-const SMOOTH_DIRTY: u8 = 4;
 const IN_BACKLOG: u8 = 8;
 const UPDATED: u8 = 16;
 
@@ -351,12 +394,11 @@ pub(crate) struct Chunk {
     /// under `Zero`, when a neighbouring chunk appears), so Eq. 14 and the
     /// front strip read it instead of recomputing it per cell and call.
     pub(crate) grad: Box<[f32]>,
-    /// Cells whose stored gradient this scan must refresh, one bit each,
-    /// row by row ([`ElevationGrid::grad_row_words`] words per row), so a
-    /// window is marked a row at a time and refreshed in row order.
-    grad_rows: Box<[u64]>,
-    /// Whether the chunk is in `ElevationGrid::grad_chunks` this scan.
-    grad_listed: bool,
+    /// Cells whose smoothed height (Eq. 12) this scan recomputes: within R
+    /// of a changed median.
+    smooth_marks: CellMarks,
+    /// Cells whose stored gradient (Eq. 13) this scan refreshes.
+    grad_marks: CellMarks,
     flags: Box<[u8]>,
     /// The chunk's 16 × 16 blocks (bit = block row · 16 + block column, 4 × 4
     /// cells each at the default 64-cell side) with a pending height within
@@ -386,8 +428,8 @@ impl Chunk {
             smooth: vec![f32::NAN; cells].into_boxed_slice(),
             obstacle: vec![-1; cells].into_boxed_slice(),
             grad: vec![if zero_blind { 0.0 } else { f32::NAN }; cells].into_boxed_slice(),
-            grad_rows: vec![0; side * side.div_ceil(64)].into_boxed_slice(),
-            grad_listed: false,
+            smooth_marks: CellMarks::new(side),
+            grad_marks: CellMarks::new(side),
             flags: vec![0; cells].into_boxed_slice(),
             hot: [[0; 4]; 2],
             slot: vec![0; cells].into_boxed_slice(),
@@ -561,10 +603,10 @@ pub struct ElevationGrid {
     median_dirty: Vec<CellAt>,
     /// The medians that changed (beyond ε) this scan.
     medians_changed: Vec<CellAt>,
-    smooth_dirty: Vec<CellAt>,
-    /// Chunks with cells whose stored gradient must be recomputed (their
-    /// `grad_rows`): a smoothed height in the cell's Eq. 13 window may have
-    /// changed this scan.
+    /// Chunks with `smooth_marks` this scan.
+    smooth_chunks: Vec<u32>,
+    /// Chunks with `grad_marks` this scan: a smoothed height in the cell's
+    /// Eq. 13 window may have changed.
     grad_chunks: Vec<u32>,
     /// One chunk's smoothed heights with the ring its border cells' Eq. 13
     /// windows reach ([`Self::fill_padded`]).
@@ -602,13 +644,10 @@ impl ElevationGrid {
         // and the backlog's share.
         let seeds_cap = 2 * max_points_per_scan + BACKLOG_PER_SCAN;
         let median_cap = seeds_cap * (2 * rm + 1) * (2 * rm + 1);
-        let smooth_cap = median_cap * (kernel.side() * kernel.side()) as usize;
-        // The union of windows is far smaller than this bound in practice; cap
-        // it where the bound exceeds what a scan's seeds could ever cover.
-        let smooth_cap = smooth_cap.min(seeds_cap * ((2 * rm + 1) + 2 * kernel.radius as usize).pow(2));
-        // A changed median's gradient window, being smaller than a chunk,
-        // reaches at most four chunks.
-        let grad_chunks_cap = 4 * median_cap;
+        // A changed median's Gaussian or gradient window (2 (R + span) + 1
+        // cells across) overlaps at most this many chunks.
+        let window = 2 * (kernel.radius as usize + flatness.gradient_span_cells.clamp(1, 2) as usize) + 1;
+        let marked_chunks_cap = median_cap * (window.div_ceil(side as usize) + 1).pow(2);
         Self {
             grid: *grid,
             smoothing: *smoothing,
@@ -627,8 +666,8 @@ impl ElevationGrid {
             observed: Vec::with_capacity(max_points_per_scan),
             median_dirty: Vec::with_capacity(median_cap),
             medians_changed: Vec::with_capacity(median_cap),
-            smooth_dirty: Vec::with_capacity(smooth_cap),
-            grad_chunks: Vec::with_capacity(grad_chunks_cap),
+            smooth_chunks: Vec::with_capacity(marked_chunks_cap),
+            grad_chunks: Vec::with_capacity(marked_chunks_cap),
             padded: vec![f32::NAN; (side as usize + 4).pow(2)],
             backlog: Vec::with_capacity(BACKLOG_CAPACITY),
             backlog_head: 0,
@@ -1164,7 +1203,7 @@ impl ElevationGrid {
             }
         }
         // 2. Recompute those medians; spread each change beyond ε into the sums.
-        self.smooth_dirty.clear();
+        let wpr = self.mark_row_words();
         let r = self.kernel.radius;
         let kside = self.kernel.side();
         let eps = self.smoothing.propagate_epsilon_m as f32;
@@ -1214,6 +1253,8 @@ impl ElevationGrid {
             if self.inside(m, n, r) {
                 // Row by row: one bounds check per row and layer.
                 let c = &mut self.chunks[ci];
+                list_marked(&mut c.smooth_marks, &mut self.smooth_chunks, ci);
+                let (lm, ln) = (l / side as usize, l % side as usize);
                 let ks = kside as usize;
                 for (i, weights) in self.kernel.weights.chunks_exact(ks).enumerate() {
                     let di = i as i32 - r;
@@ -1229,14 +1270,8 @@ impl ElevationGrid {
                             *known = known.saturating_add(1);
                         }
                     }
-                    for (j, flag) in c.flags[t0..t0 + ks].iter_mut().enumerate() {
-                        if *flag & SMOOTH_DIRTY == 0 && self.smooth_dirty.len() < self.smooth_dirty.capacity() {
-                            *flag |= SMOOTH_DIRTY;
-                            let dj = j as i32 - r;
-                            let t = (t0 + j) as u32;
-                            self.smooth_dirty.push(CellAt { m: m + di, n: n + dj, ci: ci as u32, l: t });
-                        }
-                    }
+                    let a = (lm as i32 + di) as usize;
+                    c.smooth_marks.set_run(wpr, a, ln - r as usize, ln + r as usize);
                 }
                 continue;
             }
@@ -1250,12 +1285,8 @@ impl ElevationGrid {
                         c.den[t] += w;
                         c.known[t] = c.known[t].saturating_add(1);
                     }
-                    // The capacity bound of `new` is never reached; the check
-                    // keeps "no allocation" over completeness if it were.
-                    if c.flags[t] & SMOOTH_DIRTY == 0 && self.smooth_dirty.len() < self.smooth_dirty.capacity() {
-                        c.flags[t] |= SMOOTH_DIRTY;
-                        self.smooth_dirty.push(CellAt { m: m + di, n: n + dj, ci: ci as u32, l: t as u32 });
-                    }
+                    list_marked(&mut c.smooth_marks, &mut self.smooth_chunks, ci);
+                    c.smooth_marks.set(wpr, t / side as usize, t % side as usize);
                 }
             }
         }
@@ -1264,23 +1295,30 @@ impl ElevationGrid {
         //    of its own height.
         let min_fill = self.smoothing.min_known_for_fill as u16;
         let keep = self.smoothing.keep_observed_m as f32;
-        for k in 0..self.smooth_dirty.len() {
-            let d = self.smooth_dirty[k];
-            let (ci, l) = (d.ci as usize, d.l as usize);
-            let c = &mut self.chunks[ci];
-            let has_own = !c.median[l].is_nan();
-            let mut z = if (has_own || c.known[l] >= min_fill) && c.den[l] > 0.0 {
-                (c.num[l] / c.den[l]) as f32
-            } else {
-                f32::NAN
-            };
-            let own = c.est[l];
-            if keep > 0.0 && !own.is_nan() && !z.is_nan() {
-                z = z.clamp(own - keep, own + keep);
+        let mut smoothed = 0u32;
+        for k in 0..self.smooth_chunks.len() {
+            let c = &mut self.chunks[self.smooth_chunks[k] as usize];
+            for (i, &word) in c.smooth_marks.bits.iter().enumerate() {
+                let mut bits = word;
+                while bits != 0 {
+                    let l = (i / wpr) * side as usize + (i % wpr) * 64 + bits.trailing_zeros() as usize;
+                    bits &= bits - 1;
+                    smoothed += 1;
+                    let has_own = !c.median[l].is_nan();
+                    let mut z = if (has_own || c.known[l] >= min_fill) && c.den[l] > 0.0 {
+                        (c.num[l] / c.den[l]) as f32
+                    } else {
+                        f32::NAN
+                    };
+                    let own = c.est[l];
+                    if keep > 0.0 && !own.is_nan() && !z.is_nan() {
+                        z = z.clamp(own - keep, own + keep);
+                    }
+                    c.smooth[l] = z;
+                }
             }
-            c.smooth[l] = z;
         }
-        stats.smoothed_cells = self.smooth_dirty.len() as u32;
+        stats.smoothed_cells = smoothed;
         // A smoothed height changes only within R of a changed median, so
         // the gradients to refresh lie within R + the gradient's reach of
         // one (a superset of the cells whose window holds a changed height:
@@ -1296,28 +1334,47 @@ impl ElevationGrid {
         // 5. ...and obstacle memory (Eq. 14) on the smoothed and observed
         //    cells: this scan's observation of them.
         let thr_m = self.threshold_m();
-        let (ns, no) = (self.smooth_dirty.len(), self.observed.len());
-        for k in 0..ns + no {
-            let d = if k < ns { self.smooth_dirty[k] } else { self.observed[k - ns] };
-            let (ci, l) = (d.ci as usize, d.l as usize);
-            let c = &mut self.chunks[ci];
-            if c.flags[l] & UPDATED != 0 {
-                continue; // once per scan
-            }
-            c.flags[l] = (c.flags[l] & !SMOOTH_DIRTY) | UPDATED;
+        let flatness = self.flatness;
+        let mut observe = |c: &mut Chunk, l: usize| {
             let g = c.grad[l];
             if !g.is_nan() {
-                let mem = obstacle_update(c.obstacle[l], g > thr_m, &self.flatness);
+                let mem = obstacle_update(c.obstacle[l], g > thr_m, &flatness);
                 if mem > 0 {
                     stats.obstacle_cells_set += 1;
                 }
                 c.obstacle[l] = mem;
             }
+        };
+        // Once per cell and scan: the observed cells that were not smoothed
+        // (those follow from the marks)...
+        let side_u = side as usize;
+        for k in 0..self.observed.len() {
+            let d = self.observed[k];
+            let (c, l) = (&mut self.chunks[d.ci as usize], d.l as usize);
+            if c.flags[l] & UPDATED != 0 || c.smooth_marks.get(wpr, l / side_u, l % side_u) {
+                continue;
+            }
+            c.flags[l] |= UPDATED;
+            observe(c, l);
         }
-        for k in 0..ns + no {
-            let d = if k < ns { self.smooth_dirty[k] } else { self.observed[k - ns] };
+        for k in 0..self.observed.len() {
+            let d = self.observed[k];
             self.chunks[d.ci as usize].flags[d.l as usize] &= !UPDATED;
         }
+        // ...and the smoothed ones, clearing the marks.
+        for k in 0..self.smooth_chunks.len() {
+            let c = &mut self.chunks[self.smooth_chunks[k] as usize];
+            c.smooth_marks.listed = false;
+            for i in 0..c.smooth_marks.bits.len() {
+                let mut bits = std::mem::take(&mut c.smooth_marks.bits[i]);
+                while bits != 0 {
+                    let l = (i / wpr) * side_u + (i % wpr) * 64 + bits.trailing_zeros() as usize;
+                    bits &= bits - 1;
+                    observe(c, l);
+                }
+            }
+        }
+        self.smooth_chunks.clear();
         // Medians skipped above were left flagged; clear them.
         for k in 0..self.median_dirty.len() {
             let d = self.median_dirty[k];
@@ -1325,22 +1382,10 @@ impl ElevationGrid {
         }
     }
 
-    /// Words of a chunk's `grad_rows` per row of cells.
+    /// Words per row of cells of a chunk's [`CellMarks`].
     #[inline]
-    fn grad_row_words(&self) -> usize {
+    fn mark_row_words(&self) -> usize {
         (self.side as usize).div_ceil(64)
-    }
-
-    /// Puts chunk `ci` on this scan's list of chunks with gradients to refresh.
-    #[inline]
-    fn list_grad_chunk(&mut self, ci: usize) {
-        let c = &mut self.chunks[ci];
-        // The list's bound (see `new`) is never reached; the check keeps "no
-        // allocation" over completeness if it were.
-        if !c.grad_listed && self.grad_chunks.len() < self.grad_chunks.capacity() {
-            c.grad_listed = true;
-            self.grad_chunks.push(ci as u32);
-        }
     }
 
     /// Marks the existing cells of the window of radius `r` around `d` for a
@@ -1348,18 +1393,18 @@ impl ElevationGrid {
     /// overlaps.
     #[inline]
     fn mark_gradient_window(&mut self, d: CellAt, r: i32) {
-        let wpr = self.grad_row_words();
+        let wpr = self.mark_row_words();
         let (m0, m1, n0, n1) = (d.m - r, d.m + r, d.n - r, d.n + r);
         for cm in (m0 >> self.shift)..=(m1 >> self.shift) {
             for cn in (n0 >> self.shift)..=(n1 >> self.shift) {
                 let Some(ci) = self.chunk_index(cm, cn) else { continue };
-                self.list_grad_chunk(ci);
                 let (bm, bn) = (cm << self.shift, cn << self.shift);
                 let (a0, a1) = ((m0 - bm).max(0) as usize, (m1 - bm).min(self.side - 1) as usize);
                 let (b0, b1) = ((n0 - bn).max(0) as usize, (n1 - bn).min(self.side - 1) as usize);
-                let rows = &mut self.chunks[ci].grad_rows;
+                let marks = &mut self.chunks[ci].grad_marks;
+                list_marked(marks, &mut self.grad_chunks, ci);
                 for a in a0..=a1 {
-                    set_bits(&mut rows[a * wpr..(a + 1) * wpr], b0, b1);
+                    marks.set_run(wpr, a, b0, b1);
                 }
             }
         }
@@ -1412,17 +1457,17 @@ impl ElevationGrid {
     fn refresh_marked_gradients(&mut self) {
         const G: usize = GRADIENT_GROUP;
         let (span, thr_m) = (self.gradient_span(), self.threshold_m());
-        let (side, wpr) = (self.side as usize, self.grad_row_words());
+        let (side, wpr) = (self.side as usize, self.mark_row_words());
         let s = span as usize;
         let stride = side + 2 * s;
         for k in 0..self.grad_chunks.len() {
             let ci = self.grad_chunks[k] as usize;
-            self.chunks[ci].grad_listed = false;
+            self.chunks[ci].grad_marks.listed = false;
             self.fill_padded(ci, s);
             let c = &mut self.chunks[ci];
             for a in 0..side {
                 for w in 0..wpr {
-                    let mut bits = std::mem::take(&mut c.grad_rows[a * wpr + w]);
+                    let mut bits = std::mem::take(&mut c.grad_marks.bits[a * wpr + w]);
                     while bits != 0 {
                         // The group from the first marked cell, moved back to
                         // end at the row's end.
@@ -1442,7 +1487,7 @@ impl ElevationGrid {
                         };
                         bits &= !(keep_from(lo) & !keep_from(hi));
                         if hi > 64 && w + 1 < wpr {
-                            c.grad_rows[a * wpr + w + 1] &= keep_from(hi - 64);
+                            c.grad_marks.bits[a * wpr + w + 1] &= keep_from(hi - 64);
                         }
                     }
                 }
