@@ -272,6 +272,20 @@ impl CellMarks {
     }
 }
 
+/// Calls `f(l)` for the local index of every cell marked in `bits` (a
+/// [`CellMarks`] layer of a chunk of `side` cells, `wpr` words per row), in
+/// row order; `clear`: the marks are cleared as they are visited.
+#[inline]
+fn for_each_marked(bits: &mut [u64], wpr: usize, side: usize, clear: bool, mut f: impl FnMut(usize)) {
+    for (i, word) in bits.iter_mut().enumerate() {
+        let mut w = if clear { std::mem::take(word) } else { *word };
+        while w != 0 {
+            f((i / wpr) * side + (i % wpr) * 64 + w.trailing_zeros() as usize);
+            w &= w - 1;
+        }
+    }
+}
+
 /// Puts chunk `ci` on `list` (its marks' layer's list) once per scan. The
 /// lists' bounds (see `ElevationGrid::new`) are never reached; the check
 /// keeps "no allocation" over completeness if they were.
@@ -1295,28 +1309,24 @@ impl ElevationGrid {
         //    of its own height.
         let min_fill = self.smoothing.min_known_for_fill as u16;
         let keep = self.smoothing.keep_observed_m as f32;
+        let side_u = side as usize;
         let mut smoothed = 0u32;
         for k in 0..self.smooth_chunks.len() {
             let c = &mut self.chunks[self.smooth_chunks[k] as usize];
-            for (i, &word) in c.smooth_marks.bits.iter().enumerate() {
-                let mut bits = word;
-                while bits != 0 {
-                    let l = (i / wpr) * side as usize + (i % wpr) * 64 + bits.trailing_zeros() as usize;
-                    bits &= bits - 1;
-                    smoothed += 1;
-                    let has_own = !c.median[l].is_nan();
-                    let mut z = if (has_own || c.known[l] >= min_fill) && c.den[l] > 0.0 {
-                        (c.num[l] / c.den[l]) as f32
-                    } else {
-                        f32::NAN
-                    };
-                    let own = c.est[l];
-                    if keep > 0.0 && !own.is_nan() && !z.is_nan() {
-                        z = z.clamp(own - keep, own + keep);
-                    }
-                    c.smooth[l] = z;
+            for_each_marked(&mut c.smooth_marks.bits, wpr, side_u, false, |l| {
+                smoothed += 1;
+                let has_own = !c.median[l].is_nan();
+                let mut z = if (has_own || c.known[l] >= min_fill) && c.den[l] > 0.0 {
+                    (c.num[l] / c.den[l]) as f32
+                } else {
+                    f32::NAN
+                };
+                let own = c.est[l];
+                if keep > 0.0 && !own.is_nan() && !z.is_nan() {
+                    z = z.clamp(own - keep, own + keep);
                 }
-            }
+                c.smooth[l] = z;
+            });
         }
         stats.smoothed_cells = smoothed;
         // A smoothed height changes only within R of a changed median, so
@@ -1335,19 +1345,17 @@ impl ElevationGrid {
         //    cells: this scan's observation of them.
         let thr_m = self.threshold_m();
         let flatness = self.flatness;
-        let mut observe = |c: &mut Chunk, l: usize| {
-            let g = c.grad[l];
+        let mut observe = |memory: &mut i8, g: f32| {
             if !g.is_nan() {
-                let mem = obstacle_update(c.obstacle[l], g > thr_m, &flatness);
+                let mem = obstacle_update(*memory, g > thr_m, &flatness);
                 if mem > 0 {
                     stats.obstacle_cells_set += 1;
                 }
-                c.obstacle[l] = mem;
+                *memory = mem;
             }
         };
         // Once per cell and scan: the observed cells that were not smoothed
         // (those follow from the marks)...
-        let side_u = side as usize;
         for k in 0..self.observed.len() {
             let d = self.observed[k];
             let (c, l) = (&mut self.chunks[d.ci as usize], d.l as usize);
@@ -1355,7 +1363,7 @@ impl ElevationGrid {
                 continue;
             }
             c.flags[l] |= UPDATED;
-            observe(c, l);
+            observe(&mut c.obstacle[l], c.grad[l]);
         }
         for k in 0..self.observed.len() {
             let d = self.observed[k];
@@ -1365,14 +1373,7 @@ impl ElevationGrid {
         for k in 0..self.smooth_chunks.len() {
             let c = &mut self.chunks[self.smooth_chunks[k] as usize];
             c.smooth_marks.listed = false;
-            for i in 0..c.smooth_marks.bits.len() {
-                let mut bits = std::mem::take(&mut c.smooth_marks.bits[i]);
-                while bits != 0 {
-                    let l = (i / wpr) * side_u + (i % wpr) * 64 + bits.trailing_zeros() as usize;
-                    bits &= bits - 1;
-                    observe(c, l);
-                }
-            }
+            for_each_marked(&mut c.smooth_marks.bits, wpr, side_u, true, |l| observe(&mut c.obstacle[l], c.grad[l]));
         }
         self.smooth_chunks.clear();
         // Medians skipped above were left flagged; clear them.
@@ -1474,20 +1475,13 @@ impl ElevationGrid {
                         let ln = (w * 64 + bits.trailing_zeros() as usize).min(side - G);
                         let out = gradient_group::<false>(&self.padded, (a + s) * stride + ln + s, stride, span, thr_m);
                         c.grad[a * side + ln..][..G].copy_from_slice(&out);
-                        // The group's marks, in this word and the next.
-                        let (lo, hi) = (ln as i64 - (w * 64) as i64, (ln + G) as i64 - (w * 64) as i64);
-                        let keep_from = |x: i64| {
-                            if x <= 0 {
-                                u64::MAX
-                            } else if x >= 64 {
-                                0
-                            } else {
-                                u64::MAX << x
-                            }
-                        };
-                        bits &= !(keep_from(lo) & !keep_from(hi));
-                        if hi > 64 && w + 1 < wpr {
-                            c.grad_marks.bits[a * wpr + w + 1] &= keep_from(hi - 64);
+                        // The group's marks, in this word and the next (the
+                        // group starts in this word: ln ≥ 64 w, as side − G ≥
+                        // 64 (wpr − 1)).
+                        let group = ((1u128 << G) - 1) << (ln - w * 64);
+                        bits &= !(group as u64);
+                        if w + 1 < wpr {
+                            c.grad_marks.bits[a * wpr + w + 1] &= !((group >> 64) as u64);
                         }
                     }
                 }
@@ -1779,6 +1773,14 @@ mod tests {
         st
     }
 
+    /// A uniform value in [0, 1) from a xorshift64 state.
+    fn unit_xorshift(x: &mut u64) -> f64 {
+        *x ^= *x << 13;
+        *x ^= *x >> 7;
+        *x ^= *x << 17;
+        (*x >> 11) as f64 / (1u64 << 53) as f64
+    }
+
     /// The row kernel gives, cell for cell, what Eq. 13's per-cell form
     /// gives, on a field of floor noise, steps of 1–8 cm, ramps and unknown
     /// cells, for both spans and both blind-area readings.
@@ -1786,12 +1788,7 @@ mod tests {
     fn gradient_group_equals_the_per_cell_gradient() {
         const SIDE: usize = 40;
         let mut x = 0x2545_f491_4f6c_dd1du64;
-        let mut next = move || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            (x >> 11) as f32 / (1u64 << 53) as f32
-        };
+        let mut next = move || unit_xorshift(&mut x) as f32;
         for field in 0..20 {
             let mut h = vec![0f32; SIDE * SIDE];
             for (l, v) in h.iter_mut().enumerate() {
@@ -1843,11 +1840,8 @@ mod tests {
         let mut values = vec![0.0, -0.0, 0.02, -0.02, -0.01, 0.01, 655.34, -655.34, 655.4, -655.4, 1e9, -1e9];
         values.extend([f64::INFINITY, f64::NEG_INFINITY, f64::NAN, 0.02 * 32767.0, -0.02 * 32767.0]);
         for _ in 0..100_000 {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
             // ±700 m, beyond the i16 range of 2 cm steps, with exact multiples now and then.
-            let z = ((x >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 1400.0;
+            let z = (unit_xorshift(&mut x) - 0.5) * 1400.0;
             values.push(z);
             values.push((z / step).round() * step);
         }

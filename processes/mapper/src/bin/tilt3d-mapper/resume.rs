@@ -54,16 +54,16 @@ pub type WriteOutcome = Result<Duration>;
 /// of its own at SCHED_OTHER, which writes it atomically. In the loop, write,
 /// fsync and rename took 18 ms at the median and over the cycle's 39 ms of
 /// slack in 1 % of checkpoints (62 ms at most; `tilt3d-bench latency
-/// --mode rt-idle`, 583 checkpoints), each then delaying the next scan. Two
-/// buffers go back and forth, so nothing is allocated once they have
-/// grown to the map's size.
+/// --mode rt-idle`, 583 checkpoints), each then delaying the next scan. One
+/// buffer goes back and forth, so nothing is allocated once it has grown to
+/// the map's size.
 pub struct CheckpointWriter {
     to_writer: SyncSender<Vec<u8>>,
     from_writer: Receiver<(Vec<u8>, WriteOutcome)>,
     /// The buffer to encode the next checkpoint into; `None` while the
     /// writer holds it.
     spare: Option<Vec<u8>>,
-    thread: Option<JoinHandle<()>>,
+    thread: JoinHandle<()>,
 }
 
 impl CheckpointWriter {
@@ -84,7 +84,7 @@ impl CheckpointWriter {
                 }
             })
             .context("starting the checkpoint writer thread")?;
-        Ok(Self { to_writer, from_writer, spare: Some(Vec::new()), thread: Some(thread) })
+        Ok(Self { to_writer, from_writer, spare: Some(Vec::new()), thread })
     }
 
     /// The outcome of the write handed over last, once it has finished.
@@ -118,9 +118,7 @@ impl CheckpointWriter {
         };
         let Self { to_writer, thread, spare, .. } = self;
         drop(to_writer);
-        if let Some(t) = thread {
-            let _ = t.join();
-        }
+        let _ = thread.join();
         (last, spare.unwrap_or_default())
     }
 }
