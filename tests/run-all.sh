@@ -42,6 +42,11 @@ if ! python3 -c "import mcap, mcap_protobuf, foxglove_schemas_protobuf" >/dev/nu
     mcap==1.6.0 mcap-protobuf-support==0.6.0 foxglove-schemas-protobuf==0.4.0 \
     || echo "warning: could not install the Python MCAP packages; the viz test will fail" >&2
 fi
+# Eclipse Zenoh's Python binding reads the bridge's keys (tests/tests/bridge.rs).
+if ! python3 -c "import zenoh" >/dev/null 2>&1; then
+  python3 -m pip install --quiet --disable-pip-version-check --root-user-action=ignore eclipse-zenoh==1.10.2 \
+    || echo "warning: could not install eclipse-zenoh; the bridge test will fail" >&2
+fi
 if [ ! -d tests/viz/node_modules ]; then
   npm ci --prefix tests/viz --no-audit --no-fund --loglevel=error >/dev/null \
     || echo "warning: npm ci in tests/viz failed (Node.js and npm needed); the viz test will fail" >&2

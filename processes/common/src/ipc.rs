@@ -33,6 +33,10 @@ use tilt3d_shared_types::services::{self, event_id};
 /// The service flavour of the group: inter-process, single-threaded ports.
 pub type Svc = ipc::Service;
 
+/// A request-response service of the group (no user headers).
+pub type RequestResponse<Req, Rep> =
+    iceoryx2::service::port_factory::request_response::PortFactory<Svc, Req, (), Rep, ()>;
+
 /// Why IPC setup or a transfer failed. Messages name the service.
 #[derive(Debug, thiserror::Error)]
 pub enum IpcError {
@@ -215,6 +219,22 @@ impl Ipc {
                 }
                 other => IpcError::Service { service: service.into(), detail: format!("{other:?}") },
             })
+    }
+
+    /// The request-response service `service` (the turntable's commands),
+    /// opened or created with iceoryx2's defaults by server and clients alike.
+    pub fn request_response<Req, Rep>(&self, service: &str) -> Result<RequestResponse<Req, Rep>, IpcError>
+    where
+        Req: Debug + ZeroCopySend + Copy + 'static,
+        Rep: Debug + ZeroCopySend + Copy + 'static,
+    {
+        let name: ServiceName =
+            service.try_into().map_err(|e| IpcError::Service { service: service.into(), detail: format!("{e:?}") })?;
+        self.node
+            .service_builder(&name)
+            .request_response::<Req, Rep>()
+            .open_or_create()
+            .map_err(|e| IpcError::Service { service: service.into(), detail: format!("request-response: {e:?}") })
     }
 
     /// A producer of `T` on `service`: publisher + notifier.

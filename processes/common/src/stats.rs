@@ -134,6 +134,27 @@ impl LatencySummary {
     }
 }
 
+/// Counts the messages a stream lost between two received ones.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SeqGaps {
+    last: Option<u64>,
+    /// Messages missing between consecutive received sequence numbers.
+    pub lost: u64,
+    /// The sequence went back (the producer restarted and counts from 0 again).
+    pub restarts: u64,
+}
+
+impl SeqGaps {
+    pub fn see(&mut self, seq: u64) {
+        match self.last {
+            Some(l) if seq > l => self.lost += seq - l - 1,
+            Some(_) => self.restarts += 1,
+            None => {}
+        }
+        self.last = Some(seq);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -178,5 +199,15 @@ mod tests {
             assert!(bucket_upper_us(b) >= us, "{us}");
             last = b;
         }
+    }
+
+    #[test]
+    fn gaps_count_lost_messages_and_restarts_separately() {
+        let mut g = SeqGaps::default();
+        for s in [5, 6, 9, 10, 0, 1, 3] {
+            g.see(s);
+        }
+        assert_eq!(g.lost, 2 + 1, "7, 8 and 2 are missing");
+        assert_eq!(g.restarts, 1);
     }
 }

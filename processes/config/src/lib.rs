@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+mod bridge;
 pub mod limits;
 mod mapping;
 mod mount;
@@ -18,6 +19,7 @@ mod scanner;
 mod turntable;
 pub mod validate;
 
+pub use bridge::{BridgeConfig, BridgeRates, ROBOT_ID_MAX, ZenohLink, ZenohMode, check_locator, check_robot_id};
 pub use mapping::{
     BlindAreaPolicy, CheckpointPolicy, DafConfig, EdgeFilterConfig, FilterConfig, FilterKind, FlatnessConfig,
     GridConfig, MapperConfig, SigmaPolicy, SmoothingConfig,
@@ -45,6 +47,7 @@ pub struct RobotConfig {
     pub ipc: IpcConfig,
     pub log: LogConfig,
     pub realtime: RealtimeConfig,
+    pub bridge: BridgeConfig,
 }
 
 impl Validate for RobotConfig {
@@ -61,6 +64,7 @@ impl Validate for RobotConfig {
         v.section("mapper", |v| self.mapper.validate(v));
         v.section("ipc", |v| self.ipc.validate(v));
         v.section("realtime", |v| self.realtime.validate(v));
+        v.section("bridge", |v| self.bridge.validate(v));
     }
 }
 

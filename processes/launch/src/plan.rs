@@ -8,7 +8,7 @@ use tilt3d_config::{RobotConfig, Validate, Violations, resolve_relative};
 
 /// Every process the launcher can start, by role (the names `extra_args`
 /// and the logs use).
-pub const GROUP_PROCESSES: [&str; 6] = ["sim", "scanner", "turntable", "pose", "mapper", "viz"];
+pub const GROUP_PROCESSES: [&str; 7] = ["sim", "scanner", "turntable", "pose", "mapper", "viz", "bridge"];
 
 /// Restart policy for a process that died.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
@@ -49,6 +49,15 @@ impl Default for VizLaunch {
     }
 }
 
+/// The group's streams over Zenoh (`tilt3d-bridge`; its link, robot id and
+/// rates are the robot configuration's `[bridge]` section).
+#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BridgeLaunch {
+    /// Start `tilt3d-bridge` with the group (restarted like a robot process).
+    pub enabled: bool,
+}
+
 /// The launch file as written.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -81,6 +90,8 @@ pub struct LaunchFile {
     pub extra_args: std::collections::BTreeMap<String, Vec<String>>,
     #[serde(default)]
     pub viz: VizLaunch,
+    #[serde(default)]
+    pub bridge: BridgeLaunch,
 }
 
 fn default_extra_time() -> f64 {
@@ -140,6 +151,7 @@ pub struct LaunchPlan {
     pub restart: RestartPolicy,
     pub extra_args: std::collections::BTreeMap<String, Vec<String>>,
     pub viz: VizLaunch,
+    pub bridge: BridgeLaunch,
 }
 
 impl LaunchPlan {
@@ -245,6 +257,7 @@ impl LaunchPlan {
             restart: file.restart,
             extra_args: file.extra_args,
             viz: file.viz,
+            bridge: file.bridge,
         };
         plan.bind_to_run_dir(file.isolate_ipc);
         Ok(plan)

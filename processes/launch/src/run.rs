@@ -18,9 +18,10 @@ use crate::supervisor::{ProcessSpec, Supervisor, SupervisorEvent};
 pub const ROBOT_PROCESSES: [&str; 4] = ["turntable", "pose", "scanner", "mapper"];
 
 /// Stop order: the data producers first, so the mapper has everything when
-/// it flushes its last scan and writes the export; then the recorder, which
-/// has the mapper's last tile by then; the simulator last.
-const STOP_ORDER: [&str; crate::plan::GROUP_PROCESSES.len()] = ["scanner", "turntable", "pose", "mapper", "viz", "sim"];
+/// it flushes its last scan and writes the export; then the recorder and the
+/// bridge, which have the mapper's last tile by then; the simulator last.
+const STOP_ORDER: [&str; crate::plan::GROUP_PROCESSES.len()] =
+    ["scanner", "turntable", "pose", "mapper", "viz", "bridge", "sim"];
 
 /// Where the workspace binaries are: beside this executable.
 pub fn sibling_binary(name: &str) -> PathBuf {
@@ -49,6 +50,8 @@ pub struct RunSummary {
     pub recording: Option<String>,
     /// The mapper's own end-of-run statistics (latency percentiles, counts).
     pub mapper_stats: Option<serde_json::Value>,
+    /// The bridge's last heartbeat counters (forwarded, dropped, bytes), when it ran.
+    pub bridge: Option<std::collections::BTreeMap<String, u64>>,
 }
 
 fn wait_for_links(links: &[PathBuf], timeout: Duration, sup: &mut Supervisor) -> Result<()> {
@@ -192,6 +195,18 @@ pub fn run(plan: &LaunchPlan) -> Result<RunSummary> {
         }));
     }
 
+    // An observer like viz, but restarted: it keeps no state of its own.
+    if plan.bridge.enabled {
+        let mut args: Vec<OsString> = vec!["--config".into(), cfg_path.clone().into()];
+        args.extend(extra("bridge"));
+        report(&sup.add(ProcessSpec {
+            name: "bridge".into(),
+            program: sibling_binary("tilt3d-bridge"),
+            args,
+            restart: true,
+        }));
+    }
+
     let run_for = Duration::from_secs_f64(plan.start_delay_s + plan.duration_s + plan.extra_time_s);
     let period = Duration::from_millis(plan.status_period_ms);
     let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
@@ -274,6 +289,7 @@ pub fn run(plan: &LaunchPlan) -> Result<RunSummary> {
         map_png: rendered.then(|| png.display().to_string()),
         recording: plan.recording_path().exists().then(|| plan.recording_path().display().to_string()),
         mapper_stats,
+        bridge: plan.bridge.enabled.then(|| status.counters_of("bridge")),
     };
     let summary_path = plan.run_dir.join("summary.json");
     drop(status);

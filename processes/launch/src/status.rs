@@ -63,6 +63,11 @@ impl GroupStatus {
         self.latest.get(role).and_then(|hb| hb.counter(name))
     }
 
+    /// Every counter of a role's latest heartbeat (empty when it sent none).
+    pub fn counters_of(&self, role: &str) -> BTreeMap<String, u64> {
+        self.latest.get(role).map(|hb| hb.counters().map(|(n, v)| (n.to_string(), v)).collect()).unwrap_or_default()
+    }
+
     pub fn verdicts_seen(&self) -> u64 {
         self.verdicts_seen
     }

@@ -1563,6 +1563,20 @@ impl ElevationGrid {
         self.chunks[ci].obstacle[l] = value;
     }
 
+    /// Takes a cell as another map has it: its smoothed height (Eq. 12,
+    /// already smoothed there; NaN = unknown) and obstacle memory (Eq. 14).
+    /// The fleet server merges robots' tiles so; imported cells are not
+    /// smoothed again, and their gradient is left unknown.
+    pub fn import_cell(&mut self, m: i32, n: i32, smooth_m: f32, obstacle: i8) {
+        let mut st = GridScanStats::default();
+        let (ci, l) = self.locate_or_alloc(m, n, &mut st);
+        let c = &mut self.chunks[ci];
+        c.est[l] = smooth_m;
+        c.smooth[l] = smooth_m;
+        c.obstacle[l] = obstacle;
+        c.grad[l] = f32::NAN;
+    }
+
     /// Forgetting (docs/system.md §9): −1 on every obstacle cell (memory ≥ 1) of
     /// the `side_cells`² square centred on cell (m, n). Returns the number of
     /// cells decremented.

@@ -8,7 +8,6 @@ use std::time::Duration;
 
 use anyhow::Context;
 use clap::Parser;
-use iceoryx2::prelude::*;
 use tilt3d_common::clock::{monotonic_ns, sleep_until_ns};
 use tilt3d_common::heartbeat::HeartbeatPublisher;
 use tilt3d_common::ipc::Ipc;
@@ -56,14 +55,8 @@ fn run() -> anyhow::Result<()> {
 
     let ipc = Ipc::new(ROLE, &cfg.ipc)?;
     let mut states = ipc.producer::<TurntableState>(services::TURNTABLE_STATE)?;
-    let command_service: ServiceName =
-        services::TURNTABLE_COMMAND.try_into().map_err(|e| anyhow::anyhow!("bad service name: {e:?}"))?;
     let server = ipc
-        .node()
-        .service_builder(&command_service)
-        .request_response::<TurntableCommand, TurntableReply>()
-        .open_or_create()
-        .map_err(|e| anyhow::anyhow!("service {}: {e:?}", services::TURNTABLE_COMMAND))?
+        .request_response::<TurntableCommand, TurntableReply>(services::TURNTABLE_COMMAND)?
         .server_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("service {}: server: {e:?}", services::TURNTABLE_COMMAND))?;

@@ -22,33 +22,13 @@ use iceoryx2::prelude::CallbackProgression;
 use iceoryx2::waitset::WaitSetRunResult;
 use tilt3d_common::heartbeat::HeartbeatPublisher;
 use tilt3d_common::ipc::{Ipc, IpcError};
+pub use tilt3d_common::stats::SeqGaps;
 use tilt3d_config::RobotConfig;
 use tilt3d_mapper::Mapper;
 use tilt3d_mapper::state_gate::StateGate;
 use tilt3d_shared_types::{FlatnessVerdict, GridTile, PoseStamped, ScanPacket, TurntableState, services};
 
 use crate::recording::VizChannels;
-
-/// Counts the messages a stream lost between two received ones.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct SeqGaps {
-    last: Option<u64>,
-    /// Messages missing between consecutive received sequence numbers.
-    pub lost: u64,
-    /// The sequence went back (the producer restarted and counts from 0 again).
-    pub restarts: u64,
-}
-
-impl SeqGaps {
-    pub fn see(&mut self, seq: u64) {
-        match self.last {
-            Some(l) if seq > l => self.lost += seq - l - 1,
-            Some(_) => self.restarts += 1,
-            None => {}
-        }
-        self.last = Some(seq);
-    }
-}
 
 /// What the loop observed (heartbeat counters).
 #[derive(Debug, Clone, Copy, Default)]
@@ -185,19 +165,4 @@ pub fn run(
         channels.log_scan_report(report);
     }
     Ok(c)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn gaps_count_lost_messages_and_restarts_separately() {
-        let mut g = SeqGaps::default();
-        for s in [5, 6, 9, 10, 0, 1, 3] {
-            g.see(s);
-        }
-        assert_eq!(g.lost, 2 + 1, "7, 8 and 2 are missing");
-        assert_eq!(g.restarts, 1);
-    }
 }
