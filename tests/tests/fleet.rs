@@ -90,8 +90,11 @@ fn two_robots_merge_into_one_site_map_and_a_killed_bridge_is_seen_silent_then_ba
     )
     .unwrap();
     let fleet_log = dir.path().join("fleet.log");
-    let mut fleet =
-        ChildGuard::spawn_logged("tilt3d-fleet", Command::new(bin("tilt3d-fleet")).arg(&config), &fleet_log);
+    let mut fleet = ChildGuard::spawn_logged(
+        "tilt3d-fleet",
+        Command::new(bin("tilt3d-fleet")).arg(&config).arg("--same-host"),
+        &fleet_log,
+    );
     let t0 = Instant::now();
     while TcpStream::connect(("127.0.0.1", port)).is_err() {
         assert!(fleet.child.try_wait().unwrap().is_none(), "tilt3d-fleet exited:\n{}", read_log(&fleet_log));

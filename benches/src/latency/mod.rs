@@ -79,6 +79,19 @@ impl Mode {
     }
 }
 
+/// `--bridge`: the group's Zenoh bridge beside the measured group.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BridgeMode {
+    /// No bridge.
+    Off,
+    /// The bridge connected to a fleet server on this host (`tilt3d-fleet
+    /// --same-host`, which records each tile's mapper → fleet latency).
+    PeerUp,
+    /// The bridge pointed at a loopback port nobody listens on: its peer is gone.
+    PeerGone,
+}
+
 /// `tilt3d-bench latency` options.
 #[derive(Debug, Clone, Args)]
 pub struct LatencyArgs {
@@ -128,6 +141,11 @@ pub struct LatencyArgs {
     /// apart from the robot's own latency.
     #[arg(long, value_delimiter = ',')]
     pub sim_cpus: Vec<usize>,
+    /// Run `tilt3d-bridge` with the group (its [bridge] rates from the robot
+    /// configuration): `peer-up` to a fleet server here, `peer-gone` to
+    /// nobody; the report adds its bytes per second and the tile latency.
+    #[arg(long, value_enum, default_value_t = BridgeMode::Off)]
+    pub bridge: BridgeMode,
 }
 
 /// CPUs a `cpu_set_t` can name.
@@ -204,6 +222,20 @@ pub struct LatencySettings {
     pub pinning: Option<Pinning>,
     /// `--sim-cpus` (empty: every CPU).
     pub sim_cpus: Vec<usize>,
+    pub bridge: BridgeMode,
+}
+
+/// What the bridge did in a `--bridge` run.
+#[derive(Debug, Clone, Serialize)]
+pub struct BridgeFigures {
+    pub mode: BridgeMode,
+    pub endpoint: String,
+    /// The bridge's last heartbeat counters (forwarded, dropped, bytes_sent, …).
+    pub counters: Option<serde_json::Value>,
+    /// Payload bytes handed to Zenoh per second of the bridge's uptime.
+    pub bytes_per_s: Option<f64>,
+    /// `peer-up`: mapper publish → merged by the fleet, µs: p50, p99, max, count.
+    pub fleet_tile_latency_us: Option<[u64; 4]>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -240,6 +272,8 @@ pub struct LatencyReport {
     /// the measurement and latency, ms; where in time the tail lies (a
     /// period, a burst, the host's steal).
     pub mapper_tile_tail: Vec<[f64; 2]>,
+    /// `--bridge peer-up` / `peer-gone`.
+    pub bridge: Option<BridgeFigures>,
     /// Why the run ended before its time, if it did.
     pub ended_early: Option<String>,
     pub warnings: Vec<String>,
@@ -374,6 +408,23 @@ pub fn format_table(r: &LatencyReport) -> String {
             let _ = writeln!(s, "  … {} more in the JSON", r.misses.len() - 20);
         }
     }
+    if let Some(b) = &r.bridge {
+        let c = |k: &str| b.counters.as_ref().and_then(|c| c.get(k)).and_then(|v| v.as_u64()).unwrap_or(0);
+        let _ = write!(
+            s,
+            "bridge {:?} ({}): {:.1} kB/s to Zenoh, tiles forwarded {} (held back {}), dropped by the link {}",
+            b.mode,
+            b.endpoint,
+            b.bytes_per_s.unwrap_or(0.0) / 1000.0,
+            c("forwarded_tile"),
+            c("dropped_rate_tile"),
+            c("dropped_link"),
+        );
+        if let Some([p50, p99, max, n]) = b.fleet_tile_latency_us {
+            let _ = write!(s, "; tile mapper → fleet p50 {p50} µs, p99 {p99} µs, max {max} µs ({n} tiles)");
+        }
+        let _ = writeln!(s);
+    }
     if let Some(e) = &r.ended_early {
         let _ = writeln!(s, "ended early: {e}");
     }
@@ -501,7 +552,8 @@ impl GroupSubscription {
 
 /// The group's binaries the launcher runs from beside itself.
 fn group_binaries() -> Vec<String> {
-    let mut v: Vec<String> = ["launch", "sim", "render"].iter().map(|n| format!("tilt3d-{n}")).collect();
+    let mut v: Vec<String> =
+        ["launch", "sim", "render", "bridge", "fleet"].iter().map(|n| format!("tilt3d-{n}")).collect();
     v.extend(ROBOT_PROCESSES.iter().map(|n| format!("tilt3d-{n}")));
     v
 }
@@ -619,8 +671,16 @@ pub fn run(args: &LatencyArgs) -> Result<LatencyReport> {
     );
     let robot_path = dir.join("robot.toml");
     std::fs::write(&robot_path, robot.to_toml())?;
+    // The bridge's peer: a fleet server on a loopback port, or that port with nobody on it.
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let mut fleet = match args.bridge {
+        BridgeMode::PeerUp => Some(start_fleet(&dir, &endpoint, port)?),
+        BridgeMode::Off | BridgeMode::PeerGone => None,
+    };
+    let bridge = (args.bridge != BridgeMode::Off).then_some(("bench", endpoint.as_str()));
     let launch = dir.join("launch.toml");
-    std::fs::write(&launch, world::launch_toml(&scenario, &robot_path, &out))?;
+    std::fs::write(&launch, world::launch_toml(&scenario, &robot_path, &out, bridge))?;
     let plan = LaunchPlan::load(&launch, None, None)?;
     plan.check()?;
     let cycle_ms = plan.robot.scanner.cycle_ms;
@@ -658,6 +718,12 @@ pub fn run(args: &LatencyArgs) -> Result<LatencyReport> {
     if let Some(h) = hog {
         h.stop();
     }
+    let fleet_robots = fleet.as_mut().and_then(|f| {
+        if !system::stop_child(f, libc::SIGTERM, Duration::from_secs(20)) {
+            warnings.push("tilt3d-fleet did not stop within 20 s of SIGTERM and was killed".into());
+        }
+        std::fs::read_to_string(dir.join("fleet-out/robots.json")).ok()
+    });
     // The group and the bench's node are gone now.
     crate::remove_run_shm(&robot.ipc.prefix);
     let Measured { collector, ended_early, processes, cpu, steal, counters, measured_from_ns } = outcome?;
@@ -679,6 +745,18 @@ pub fn run(args: &LatencyArgs) -> Result<LatencyReport> {
     let launcher_summary = std::fs::read_to_string(run_dir.join("summary.json"))
         .ok()
         .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
+    let bridge = (args.bridge != BridgeMode::Off).then(|| {
+        let counters = launcher_summary.as_ref().and_then(|s| s.get("bridge")).cloned();
+        let c = |k: &str| counters.as_ref().and_then(|c| c.get(k)).and_then(|v| v.as_u64());
+        let bytes_per_s = match (c("bytes_sent"), c("uptime_s")) {
+            (Some(b), Some(t)) if t > 0 => Some(b as f64 / t as f64),
+            _ => None,
+        };
+        let fleet_tile_latency_us = fleet_robots
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+            .and_then(|j| serde_json::from_value::<[u64; 4]>(j["robots"][0]["tile_latency_us"].clone()).ok());
+        BridgeFigures { mode: args.bridge, endpoint: endpoint.clone(), counters, bytes_per_s, fleet_tile_latency_us }
+    });
     Ok(LatencyReport {
         bench: "latency",
         machine,
@@ -693,6 +771,7 @@ pub fn run(args: &LatencyArgs) -> Result<LatencyReport> {
             policy: args.mode.realtime().then_some(args.policy),
             pinning: args.mode.realtime().then_some(args.pinning),
             sim_cpus: args.sim_cpus.clone(),
+            bridge: args.bridge,
         },
         group: GroupInfo {
             run_dir: run_dir.display().to_string(),
@@ -714,9 +793,44 @@ pub fn run(args: &LatencyArgs) -> Result<LatencyReport> {
             .iter()
             .map(|&(at, ns)| [at.saturating_sub(measured_from_ns) as f64 / 1e9, ns as f64 / 1e6])
             .collect(),
+        bridge,
         ended_early,
         warnings,
     })
+}
+
+/// `tilt3d-fleet --same-host` listening on `endpoint`, for the robot id
+/// `bench`; returns once it accepts connections.
+fn start_fleet(dir: &Path, endpoint: &str, port: u16) -> Result<Child> {
+    let config = dir.join("fleet.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "out_dir = \"fleet-out\"\nexport_period_s = 0.0\n[zenoh]\nmode = \"router\"\nlisten = [\"{endpoint}\"]\n\
+             [[robot]]\nid = \"bench\"\nsite = [0.0, 0.0, 0.0]\n"
+        ),
+    )?;
+    let log = std::fs::File::create(dir.join("fleet.log"))?;
+    let mut fleet = Command::new(sibling_binary("tilt3d-fleet"))
+        .arg(&config)
+        .arg("--same-host")
+        .stdin(Stdio::null())
+        .stdout(log.try_clone()?)
+        .stderr(log)
+        .spawn()
+        .context("starting tilt3d-fleet")?;
+    let start = Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        if let Some(st) = fleet.try_wait()? {
+            bail!("tilt3d-fleet exited ({st}); see {}", dir.join("fleet.log").display());
+        }
+        if start.elapsed() > Duration::from_secs(20) {
+            let _ = fleet.kill();
+            bail!("tilt3d-fleet does not listen on {endpoint}; see {}", dir.join("fleet.log").display());
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    Ok(fleet)
 }
 
 /// Each missed deadline with its cause (causes.rs), and the count per cause.
@@ -1002,6 +1116,7 @@ mod tests {
             policy: Policy::Fifo,
             pinning: Pinning::Units,
             sim_cpus: Vec::new(),
+            bridge: BridgeMode::Off,
         }
     }
 
@@ -1046,6 +1161,7 @@ mod tests {
                 policy: Some(Policy::Fifo),
                 pinning: Some(Pinning::Units),
                 sim_cpus: vec![1],
+                bridge: BridgeMode::PeerUp,
             },
             group: GroupInfo {
                 run_dir: "/r".into(),
@@ -1089,6 +1205,15 @@ mod tests {
                 evidence: "38 ms stolen in the second before, 9.0 ms late".into(),
             }],
             mapper_tile_tail: vec![[3.25, 2.5]],
+            bridge: Some(BridgeFigures {
+                mode: BridgeMode::PeerUp,
+                endpoint: "tcp/127.0.0.1:7447".into(),
+                counters: Some(
+                    serde_json::json!({"forwarded_tile": 300, "dropped_rate_tile": 1200, "dropped_link": 0}),
+                ),
+                bytes_per_s: Some(160_500.0),
+                fleet_tile_latency_us: Some([900, 2500, 4000, 300]),
+            }),
             ended_early: None,
             warnings: vec!["w1".into()],
         };
@@ -1113,6 +1238,9 @@ mod tests {
         assert!(t.contains("RequestLate") && t.contains("host steal: 38 ms stolen"), "{t}");
         assert_eq!(j["misses"][0]["cause"], "host_steal");
         assert_eq!(j["misses_by_cause"]["host steal"], 1);
+        assert_eq!(j["settings"]["bridge"], "peer-up");
+        assert!(t.contains("bridge PeerUp (tcp/127.0.0.1:7447): 160.5 kB/s"), "{t}");
+        assert!(t.contains("tile mapper → fleet p50 900 µs, p99 2500 µs"), "{t}");
     }
 
     #[test]

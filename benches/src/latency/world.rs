@@ -57,7 +57,9 @@ pub fn scenario_toml(name: &str, duration_s: f64, motion: Motion) -> String {
 /// The launch file (plan.rs format). `isolate_ipc = false`: the robot
 /// configuration already carries the run's own root path and prefix, so the
 /// bench knows the group's services before it starts.
-pub fn launch_toml(scenario: &Path, robot_config: &Path, out_dir: &Path) -> String {
+/// `bridge`: start `tilt3d-bridge` with the group as robot id `.0`,
+/// connecting to the Zenoh endpoint `.1`.
+pub fn launch_toml(scenario: &Path, robot_config: &Path, out_dir: &Path, bridge: Option<(&str, &str)>) -> String {
     let mut t = toml::Table::new();
     let p = |x: &Path| toml::Value::String(x.display().to_string());
     t.insert("scenario".into(), p(scenario));
@@ -70,6 +72,15 @@ pub fn launch_toml(scenario: &Path, robot_config: &Path, out_dir: &Path) -> Stri
     let mut viz = toml::Table::new();
     viz.insert("enabled".into(), toml::Value::Boolean(false));
     t.insert("viz".into(), toml::Value::Table(viz));
+    if let Some((robot, endpoint)) = bridge {
+        let mut b = toml::Table::new();
+        b.insert("enabled".into(), toml::Value::Boolean(true));
+        t.insert("bridge".into(), toml::Value::Table(b));
+        let args = ["--robot-id", robot, "--connect", endpoint].map(|a| toml::Value::String(a.into()));
+        let mut extra = toml::Table::new();
+        extra.insert("bridge".into(), toml::Value::Array(args.into()));
+        t.insert("extra_args".into(), toml::Value::Table(extra));
+    }
     format!("# Written by tilt3d-bench latency.\n{}", toml::to_string(&t).unwrap_or_default())
 }
 
@@ -203,7 +214,11 @@ mod tests {
         let robot_path = d.path().join("robot.toml");
         std::fs::write(&robot_path, robot.to_toml()).unwrap();
         let launch = d.path().join("launch.toml");
-        std::fs::write(&launch, launch_toml(&scenario, &robot_path, &d.path().join("out"))).unwrap();
+        std::fs::write(
+            &launch,
+            launch_toml(&scenario, &robot_path, &d.path().join("out"), Some(("bench", "tcp/127.0.0.1:7447"))),
+        )
+        .unwrap();
 
         let plan = tilt3d_launch::plan::LaunchPlan::load(&launch, None, None).unwrap();
         assert_eq!(plan.scenario_name, "bench-x");

@@ -19,4 +19,4 @@ pub mod run;
 pub mod site;
 
 pub use config::FleetConfig;
-pub use run::{FleetError, run};
+pub use run::{FleetError, RunOptions, run};

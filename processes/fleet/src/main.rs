@@ -25,6 +25,10 @@ struct Cli {
     /// Override out_dir.
     #[arg(long)]
     out_dir: Option<PathBuf>,
+    /// The robots run on this host: record each tile's mapper → fleet latency
+    /// in robots.json (tile_latency_us: p50, p99, max, count).
+    #[arg(long)]
+    same_host: bool,
 }
 
 fn main() -> std::process::ExitCode {
@@ -45,6 +49,6 @@ fn run() -> Result<()> {
     // The overrides meet the same checks as the file.
     let cfg =
         tilt3d_fleet::FleetConfig::from_toml_str(&toml::to_string(&cfg)?, "the command line (--listen/--out-dir)")?;
-    tilt3d_fleet::run(&cfg, Some(&cli.config))?;
+    tilt3d_fleet::run(&cfg, Some(&cli.config), tilt3d_fleet::RunOptions { same_host: cli.same_host })?;
     Ok(())
 }

@@ -2,6 +2,7 @@
 //! come in as arguments, so the rules are tested without a network.
 
 use serde::Serialize;
+use tilt3d_common::stats::LatencyHistogram;
 
 /// What a robot is doing, as the fleet sees it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -45,6 +46,12 @@ pub struct RobotStatus {
     pub last_seq: Option<u64>,
     /// The robot's last position in the site frame: x_m, y_m, heading_deg.
     pub site_pose: Option<[f64; 3]>,
+    /// Mapper publish → merged here, µs: p50, p99, max, count (refreshed
+    /// once a second). Both stamps are CLOCK_MONOTONIC, so only recorded
+    /// for robots on the server's own host (`--same-host`); 0 otherwise.
+    pub tile_latency_us: [u64; 4],
+    #[serde(skip)]
+    latency: LatencyHistogram,
 }
 
 /// All robots, with the history of their state changes.
@@ -73,6 +80,8 @@ impl RobotTracker {
                 last_tile_s: None,
                 last_seq: None,
                 site_pose: None,
+                tile_latency_us: [0; 4],
+                latency: LatencyHistogram::new(),
             })
             .collect();
         Self { robots, history: Vec::new(), silent_after_s }
@@ -86,9 +95,13 @@ impl RobotTracker {
         self.history.push((now_s, id.to_string(), e));
     }
 
-    /// A tile with sequence `seq` from robot `index` at `now_s`.
-    pub fn tile(&mut self, index: usize, seq: u64, now_s: f64, site_pose: [f64; 3]) {
+    /// A tile with sequence `seq` from robot `index` at `now_s`, `latency_ns`
+    /// after its mapper published it (when both clocks are this host's).
+    pub fn tile(&mut self, index: usize, seq: u64, now_s: f64, site_pose: [f64; 3], latency_ns: Option<u64>) {
         let Some(r) = self.robots.get_mut(index) else { return };
+        if let Some(ns) = latency_ns {
+            r.latency.record_ns(ns);
+        }
         let mut events = Vec::new();
         match r.state {
             RobotState::Unseen => events.push(RobotEvent::Joined),
@@ -118,6 +131,8 @@ impl RobotTracker {
     pub fn check(&mut self, now_s: f64) {
         let mut gone = Vec::new();
         for r in &mut self.robots {
+            let h = &r.latency;
+            r.tile_latency_us = [h.percentile_us(50.0), h.percentile_us(99.0), h.max_us(), h.count()];
             if r.state == RobotState::Live && r.last_tile_s.is_some_and(|t| now_s - t >= self.silent_after_s) {
                 r.state = RobotState::Silent;
                 gone.push(r.id.clone());
@@ -144,15 +159,15 @@ mod tests {
     #[test]
     fn a_robot_joins_falls_silent_comes_back_and_restarts() {
         let mut t = RobotTracker::new(["a", "b"], 2.0);
-        t.tile(0, 10, 0.0, [0.0; 3]);
-        t.tile(0, 15, 0.5, [0.0; 3]);
+        t.tile(0, 10, 0.0, [0.0; 3], Some(1_000_000));
+        t.tile(0, 15, 0.5, [0.0; 3], Some(3_000_000));
         t.check(2.4);
         assert_eq!(t.robots[0].state, RobotState::Live, "2.0 s have not passed since 0.5 s");
         t.check(2.5);
         assert_eq!(t.robots[0].state, RobotState::Silent);
         assert_eq!(t.robots[1].state, RobotState::Unseen, "never heard from is not silent");
-        t.tile(0, 40, 6.0, [1.0, 2.0, 3.0]);
-        t.tile(0, 2, 6.2, [1.0, 2.0, 3.0]);
+        t.tile(0, 40, 6.0, [1.0, 2.0, 3.0], None);
+        t.tile(0, 2, 6.2, [1.0, 2.0, 3.0], None);
         assert_eq!(
             events(&t, "a"),
             vec![
@@ -165,6 +180,10 @@ mod tests {
         let a = &t.robots[0];
         assert_eq!((a.tiles, a.restarts, a.seq_skipped), (4, 1, 4 + 24));
         assert_eq!(a.site_pose, Some([1.0, 2.0, 3.0]));
+        t.check(6.3);
+        let [p50, _, max, n] = t.robots[0].tile_latency_us;
+        assert_eq!(n, 2, "two tiles had a same-host latency");
+        assert!((900..=1_100).contains(&p50) && (2_900..=3_100).contains(&max), "{p50} {max}");
         assert!(events(&t, "b").is_empty());
     }
 }

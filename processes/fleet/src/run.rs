@@ -74,6 +74,7 @@ struct Fleet {
     started: Instant,
     /// The robot that sent the newest tile (its pose goes into meta.json).
     last_pose: [f64; 3],
+    same_host: bool,
 }
 
 impl Fleet {
@@ -99,7 +100,11 @@ impl Fleet {
         let (x, y) = site.to_site(f64::from(tile.robot_x_mm) * 1e-3, f64::from(tile.robot_y_mm) * 1e-3);
         let pose = [x, y, site.heading_to_site(f64::from(tile.robot_heading_cdeg) * 0.01)];
         self.last_pose = pose;
-        self.robots.tile(index, tile.seq, self.started.elapsed().as_secs_f64(), pose);
+        // CLOCK_MONOTONIC on both sides: meaningful only when the robots run
+        // on this host (`--same-host`: tests, benches).
+        let now = tilt3d_common::clock::monotonic_ns();
+        let latency = (self.same_host && tile.stamp_ns <= now).then(|| now - tile.stamp_ns);
+        self.robots.tile(index, tile.seq, self.started.elapsed().as_secs_f64(), pose, latency);
     }
 }
 
@@ -121,9 +126,17 @@ fn lock(f: &Mutex<Fleet>) -> MutexGuard<'_, Fleet> {
     f.lock().unwrap_or_else(|p| p.into_inner())
 }
 
+/// How this run differs from the file.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct RunOptions {
+    /// The robots run on this host: record each tile's mapper → fleet latency
+    /// (both stamps CLOCK_MONOTONIC).
+    pub same_host: bool,
+}
+
 /// Runs until SIGINT/SIGTERM; writes the export, `map.png` and `robots.json`
 /// into `out_dir` periodically and at exit.
-pub fn run(cfg: &FleetConfig, config_path: Option<&Path>) -> Result<(), FleetError> {
+pub fn run(cfg: &FleetConfig, config_path: Option<&Path>, opts: RunOptions) -> Result<(), FleetError> {
     let out_dir = tilt3d_config::resolve_relative(config_path, &cfg.out_dir);
     let session = tilt3d_bridge::session::open(&cfg.zenoh, config_path)?;
     let fleet = Arc::new(Mutex::new(Fleet {
@@ -133,6 +146,7 @@ pub fn run(cfg: &FleetConfig, config_path: Option<&Path>) -> Result<(), FleetErr
         refused: Refusals::default(),
         started: Instant::now(),
         last_pose: [0.0; 3],
+        same_host: opts.same_host,
     }));
     let key = wire::tile().key_all_robots();
     let f = Arc::clone(&fleet);
