@@ -77,12 +77,14 @@ fn two_robots_merge_into_one_site_map_and_a_killed_bridge_is_seen_silent_then_ba
     let dir = tempfile::tempdir().unwrap();
     let port = free_port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
+    let view_port = free_port();
     let out = dir.path().join("fleet-out");
     let config = dir.path().join("fleet.toml");
     std::fs::write(
         &config,
         format!(
-            "out_dir = {:?}\nexport_period_s = 5.0\nsilent_after_s = 1.0\n[zenoh]\nmode = \"router\"\n\
+            "out_dir = {:?}\nexport_period_s = 5.0\nsilent_after_s = 1.0\nview_bind = \"127.0.0.1:{view_port}\"\n\
+             [zenoh]\nmode = \"router\"\n\
              listen = [\"{endpoint}\"]\n[[robot]]\nid = \"sim-a\"\nsite = [0.0, 0.0, 0.0]\n\
              [[robot]]\nid = \"sim-b\"\nsite = {SITE_B:?}\n",
             out.display().to_string()
@@ -107,8 +109,24 @@ fn two_robots_merge_into_one_site_map_and_a_killed_bridge_is_seen_silent_then_ba
     let mut robot_b = launch(&dir_b, "sim-b", &endpoint);
     let start = Instant::now();
 
+    // Foxglove's own WebSocket client sees robot B's tiles in the fleet view.
+    std::thread::sleep(Duration::from_secs(3));
+    let view = Command::new("node")
+        .arg(workspace_root().join("tests/viz/ws_client.mjs"))
+        .args([&format!("ws://127.0.0.1:{view_port}"), "/fleet/sim-b/elevation", "5", "20"])
+        .output()
+        .expect("node (tests/run-all.sh installs it)");
+    assert!(
+        view.status.success(),
+        "the fleet view: {}{}",
+        String::from_utf8_lossy(&view.stdout),
+        String::from_utf8_lossy(&view.stderr)
+    );
+
     // A hostile client while the robots map.
-    std::thread::sleep(Duration::from_secs(5));
+    while start.elapsed() < Duration::from_secs(5) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
     let sent_path = dir.path().join("sent.json");
     let st = python(
         &["hostile", "--connect", &endpoint, "--robot", "sim-a", "--out", sent_path.to_str().unwrap()],

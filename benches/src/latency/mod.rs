@@ -806,7 +806,7 @@ fn start_fleet(dir: &Path, endpoint: &str, port: u16) -> Result<Child> {
     std::fs::write(
         &config,
         format!(
-            "out_dir = \"fleet-out\"\nexport_period_s = 0.0\n[zenoh]\nmode = \"router\"\nlisten = [\"{endpoint}\"]\n\
+            "out_dir = \"fleet-out\"\nexport_period_s = 0.0\nview_bind = \"\"\n[zenoh]\nmode = \"router\"\nlisten = [\"{endpoint}\"]\n\
              [[robot]]\nid = \"bench\"\nsite = [0.0, 0.0, 0.0]\n"
         ),
     )?;

@@ -53,8 +53,16 @@ pub struct FleetConfig {
     pub export_period_s: f64,
     /// A robot with no tile for this long is shown as silent.
     pub silent_after_s: f64,
+    /// Eq. 14's forgetting where no tile arrives: every period, −1 on the
+    /// obstacle memory of each site block no robot has mapped for a period
+    /// (`merge::SiteMap::age`); 0 = keep everything as last seen.
+    pub forget_period_s: f64,
     /// Most 100 × 100-cell tiles one region query returns.
     pub max_region_tiles: u32,
+    /// The Foxglove live view of the fleet (`host:port`, port 0 = any free
+    /// one; `""` = none): each robot's newest tile in the site frame and the
+    /// robots' status (`view.rs`).
+    pub view_bind: String,
     /// The robots' grid (cell size, height step): tiles carry cell indices,
     /// so it must be the robots' `[grid]`.
     pub cell_m: f64,
@@ -75,7 +83,9 @@ impl Default for FleetConfig {
             out_dir: PathBuf::from("fleet-out"),
             export_period_s: 10.0,
             silent_after_s: 2.0,
+            forget_period_s: tilt3d_config::FlatnessConfig::default().forget_period_s,
             max_region_tiles: 64,
+            view_bind: "127.0.0.1:8766".to_string(),
             cell_m: g.cell_m,
             height_step_m: g.height_step_m,
             robots: Vec::new(),
@@ -88,7 +98,13 @@ impl Validate for FleetConfig {
         v.section("zenoh", |v| self.zenoh.validate(v));
         v.range("export_period_s", self.export_period_s, 0.0, 3600.0);
         v.range("silent_after_s", self.silent_after_s, 0.1, 600.0);
+        v.range("forget_period_s", self.forget_period_s, 0.0, 3600.0);
         v.range("max_region_tiles", f64::from(self.max_region_tiles), 1.0, 4096.0);
+        let bind_ok = self.view_bind.is_empty()
+            || self.view_bind.rsplit_once(':').is_some_and(|(h, p)| !h.is_empty() && p.parse::<u16>().is_ok());
+        if !bind_ok {
+            v.push("view_bind", format!("{:?} is not host:port (or \"\" for no view)", self.view_bind));
+        }
         // Loose bounds: a typo cannot make a grid nobody has.
         v.range("cell_m", self.cell_m, 0.005, 1.0);
         v.range("height_step_m", self.height_step_m, 0.001, 0.5);
@@ -172,6 +188,7 @@ mod tests {
             ),
             ("[[robot]]\nid = \"a\"\nsite = [1e9, 0.0, 0.0]\n", "robot[0].site"),
             ("[[robot]]\nid = \"a\"\nsite = [0.0, 0.0]\n", "site"),
+            ("view_bind = \"8766\"\n[[robot]]\nid = \"a\"\nsite = [0.0, 0.0, 0.0]\n", "view_bind"),
             ("silent_after = 1.0\n[[robot]]\nid = \"a\"\nsite = [0.0, 0.0, 0.0]\n", "silent_after"),
             (
                 "[zenoh]\nlisten = [\"udp/0.0.0.0:7447\"]\n[[robot]]\nid = \"a\"\nsite = [0.0, 0.0, 0.0]\n",

@@ -11,7 +11,8 @@ use clap::Parser;
 /// map export (elevation.npy, obstacle.npy, meta.json), map.png and
 /// robots.json into out_dir, every export_period_s and at exit. Answers
 /// tilt3d/fleet/map?region=x0,y0,x1,y1 with the region's tiles and publishes
-/// the robots' status on tilt3d/fleet/robots. By default a Zenoh router on
+/// the robots' status on tilt3d/fleet/robots, and shows the fleet in Foxglove
+/// (view_bind, default ws://127.0.0.1:8766). By default a Zenoh router on
 /// tcp/0.0.0.0:7447, so robots connect to it. SIGINT/SIGTERM stop it.
 #[derive(Parser, Debug)]
 #[command(version, about)]

@@ -10,6 +10,8 @@
 //! tile does not know leave the site map as it was; known ones take the
 //! newest tile's value (the robot's own map has already fused its scans).
 
+use std::collections::HashMap;
+
 use tilt3d_config::{BlindAreaPolicy, FlatnessConfig, GridConfig, SmoothingConfig};
 use tilt3d_mapper::grid::height_steps;
 use tilt3d_mapper::{ElevationGrid, PlanarPose};
@@ -24,6 +26,9 @@ pub struct SiteMap {
     cell_m: f64,
     step_m: f64,
     pub tiles_merged: u64,
+    /// Per 100 × 100-cell site block: when a tile last wrote into it and when
+    /// it was last aged, seconds ([`Self::age`]).
+    blocks: HashMap<(i32, i32), (f64, f64)>,
 }
 
 /// Why a region query was refused.
@@ -47,6 +52,7 @@ impl SiteMap {
             cell_m,
             step_m: height_step_m,
             tiles_merged: 0,
+            blocks: HashMap::new(),
         }
     }
 
@@ -54,8 +60,8 @@ impl SiteMap {
         &self.grid
     }
 
-    /// Merges one robot's tile; returns the site cells it wrote.
-    pub fn merge(&mut self, tile: &GridTile, site: &SiteTransform) -> usize {
+    /// Merges one robot's tile at `now_s`; returns the site cells it wrote.
+    pub fn merge(&mut self, tile: &GridTile, site: &SiteTransform, now_s: f64) -> usize {
         let c = self.cell_m;
         let side = TILE_CELLS as f64 * c;
         let (x0, y0) = (f64::from(tile.origin_m) * c, f64::from(tile.origin_n) * c);
@@ -65,6 +71,13 @@ impl SiteMap {
         let hi =
             |f: fn(&(f64, f64)) -> f64| (corners.iter().map(f).fold(f64::NEG_INFINITY, f64::max) / c).ceil() as i64;
         let (m_lo, m_hi, n_lo, n_hi) = (lo(|p| p.0), hi(|p| p.0), lo(|p| p.1), hi(|p| p.1));
+        let k = TILE_CELLS as i64;
+        for bm in m_lo.div_euclid(k)..=(m_hi - 1).div_euclid(k) {
+            for bn in n_lo.div_euclid(k)..=(n_hi - 1).div_euclid(k) {
+                let e = self.blocks.entry((bm as i32, bn as i32)).or_insert((now_s, now_s));
+                *e = (now_s, now_s);
+            }
+        }
         let mut written = 0;
         for ms in m_lo..m_hi {
             for ns in n_lo..n_hi {
@@ -88,6 +101,27 @@ impl SiteMap {
         }
         self.tiles_merged += 1;
         written
+    }
+
+    /// Eq. 14's forgetting where no robot looks any more: every `period_s`,
+    /// −1 on each obstacle cell of a site block (100 × 100 cells) that no
+    /// tile has written for `period_s`, as the robot forgets, period by
+    /// period, the cells it does not see confirmed. A silent robot's
+    /// obstacles so fade out within cap × period (9 × 10 s by default)
+    /// unless a robot maps them again. Returns the cells decremented.
+    pub fn age(&mut self, now_s: f64, period_s: f64) -> u32 {
+        if period_s <= 0.0 {
+            return 0;
+        }
+        let k = TILE_CELLS as i32;
+        let mut n = 0;
+        for (&(bm, bn), (written, aged)) in &mut self.blocks {
+            if now_s - *written >= period_s && now_s - *aged >= period_s {
+                *aged = now_s;
+                n += self.grid.forget_square(bm * k + k / 2, bn * k + k / 2, TILE_CELLS as u32);
+            }
+        }
+        n
     }
 
     /// The site map's 100 × 100 cells from cell (`m0`, `n0`) as a tile (the
@@ -168,7 +202,7 @@ mod tests {
     #[test]
     fn an_identity_site_copies_the_tile_cell_for_cell() {
         let mut map = SiteMap::new(CELL, 0.02);
-        assert_eq!(map.merge(&tile((-50, 20)), &SiteTransform::identity()), 10_000);
+        assert_eq!(map.merge(&tile((-50, 20)), &SiteTransform::identity(), 0.0), 10_000);
         let mut out = Box::new(GridTile::zeroed());
         map.cut(-50, 20, &mut out);
         assert_eq!(out.elevation_steps, tile((-50, 20)).elevation_steps);
@@ -180,7 +214,7 @@ mod tests {
         // Robot frame x along site y, origin at site (30 m, 6 m) (whole cells).
         let site = SiteTransform::new(30.0, 6.0, 90.0);
         let mut map = SiteMap::new(CELL, 0.02);
-        assert_eq!(map.merge(&tile((0, 0)), &site), 10_000, "a quarter turn covers as many cells");
+        assert_eq!(map.merge(&tile((0, 0)), &site, 0.0), 10_000, "a quarter turn covers as many cells");
         for (a, b) in [(0usize, 0usize), (10, 37), (99, 99), (55, 3)] {
             let (xs, ys) = site.to_site((a as f64 + 0.5) * CELL, (b as f64 + 0.5) * CELL);
             let (m, n) = ((xs / CELL).floor() as i32, (ys / CELL).floor() as i32);
@@ -194,7 +228,7 @@ mod tests {
     fn a_tile_at_an_angle_leaves_no_hole_inside_its_footprint() {
         let site = SiteTransform::new(1.0, 2.0, 33.0);
         let mut map = SiteMap::new(CELL, 0.02);
-        let written = map.merge(&tile((0, 0)), &site);
+        let written = map.merge(&tile((0, 0)), &site, 0.0);
         // Inverse mapping: each site cell whose centre falls in the tile, once.
         assert!((9_700..=10_300).contains(&written), "{written}");
         // Every site cell whose centre lies well inside the footprint is known.
@@ -208,14 +242,37 @@ mod tests {
     #[test]
     fn unknown_cells_of_a_newer_tile_do_not_erase_known_ones() {
         let mut map = SiteMap::new(CELL, 0.02);
-        map.merge(&tile((0, 0)), &SiteTransform::identity());
+        map.merge(&tile((0, 0)), &SiteTransform::identity(), 0.0);
         let mut blank = Box::new(GridTile::zeroed());
         blank.elevation_steps.fill(ELEVATION_UNKNOWN);
         blank.obstacle.fill(OBSTACLE_UNKNOWN);
         blank.elevation_steps[5 * TILE_CELLS + 5] = 77;
-        assert_eq!(map.merge(&blank, &SiteTransform::identity()), 1);
+        assert_eq!(map.merge(&blank, &SiteTransform::identity(), 1.0), 1);
         assert_eq!(map.grid().elevation_steps(5, 5), Some(77), "the newer known value wins");
         assert_eq!(map.grid().elevation_steps(5, 6), Some(11), "unknown leaves the older value");
+    }
+
+    #[test]
+    fn obstacles_nobody_refreshes_fade_one_step_per_period_and_refreshed_ones_stay() {
+        let mut map = SiteMap::new(CELL, 0.02);
+        // Robot A's tile at block (0, 0), robot B's at block (5, 0); both with memory 3 on row 10.
+        map.merge(&tile((0, 0)), &SiteTransform::identity(), 0.0);
+        map.merge(&tile((500, 0)), &SiteTransform::identity(), 0.0);
+        assert_eq!(map.age(5.0, 10.0), 0, "nothing is a period old yet");
+        // B keeps mapping its block; A has gone silent.
+        for t in [8.0, 16.0, 24.0, 32.0] {
+            map.merge(&tile((500, 0)), &SiteTransform::identity(), t);
+            map.age(t + 2.0, 10.0);
+        }
+        // A's block aged at 10 and 26 s (the calls at 18 and 34 s come less
+        // than a period after the last ageing).
+        assert_eq!(map.grid().obstacle(10, 5), 1, "3 − 2 periods");
+        assert_eq!(map.age(36.0, 10.0), 100, "the row of 100 cells, once more");
+        assert_eq!(map.grid().obstacle(10, 5), 0);
+        assert_eq!(map.grid().obstacle(11, 5), 0, "free cells stay free");
+        assert_eq!(map.grid().elevation_steps(10, 5), Some(15), "heights are kept");
+        assert_eq!(map.grid().obstacle(510, 5), 3, "a refreshed block keeps its memory");
+        assert_eq!(map.age(100.0, 0.0), 0, "period 0: never");
     }
 
     #[test]

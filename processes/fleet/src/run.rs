@@ -23,6 +23,7 @@ use crate::config::FleetConfig;
 use crate::merge::SiteMap;
 use crate::robots::RobotTracker;
 use crate::site::SiteTransform;
+use crate::view::FleetView;
 
 /// The key the server's status goes out on (JSON, once a second).
 pub const STATUS_KEY: &str = "tilt3d/fleet/robots";
@@ -36,6 +37,8 @@ pub enum FleetError {
     Session(#[from] tilt3d_bridge::session::SessionError),
     #[error("Zenoh {what} on {key:?}: {detail}")]
     Declare { what: &'static str, key: String, detail: String },
+    #[error(transparent)]
+    View(#[from] crate::view::ViewError),
     #[error("writing the fleet map into {dir}: {detail}")]
     Export { dir: PathBuf, detail: String },
 }
@@ -75,6 +78,7 @@ struct Fleet {
     /// The robot that sent the newest tile (its pose goes into meta.json).
     last_pose: [f64; 3],
     same_host: bool,
+    view: Option<FleetView>,
 }
 
 impl Fleet {
@@ -96,7 +100,10 @@ impl Fleet {
             }
         };
         let site = self.sites[index];
-        self.map.merge(&tile, &site);
+        self.map.merge(&tile, &site, self.started.elapsed().as_secs_f64());
+        if let Some(v) = &self.view {
+            v.log_tile(index, &tile, &site);
+        }
         let (x, y) = site.to_site(f64::from(tile.robot_x_mm) * 1e-3, f64::from(tile.robot_y_mm) * 1e-3);
         let pose = [x, y, site.heading_to_site(f64::from(tile.robot_heading_cdeg) * 0.01)];
         self.last_pose = pose;
@@ -139,6 +146,14 @@ pub struct RunOptions {
 pub fn run(cfg: &FleetConfig, config_path: Option<&Path>, opts: RunOptions) -> Result<(), FleetError> {
     let out_dir = tilt3d_config::resolve_relative(config_path, &cfg.out_dir);
     let session = tilt3d_bridge::session::open(&cfg.zenoh, config_path)?;
+    let ids: Vec<&str> = cfg.robots.iter().map(|r| r.id.as_str()).collect();
+    let view = if cfg.view_bind.is_empty() {
+        None
+    } else {
+        let v = FleetView::start(&cfg.view_bind, &ids, cfg.cell_m, cfg.height_step_m)?;
+        tracing::info!(url = %format!("ws://{}", v.addr()), "fleet view (Foxglove) listening");
+        Some(v)
+    };
     let fleet = Arc::new(Mutex::new(Fleet {
         map: SiteMap::new(cfg.cell_m, cfg.height_step_m),
         robots: RobotTracker::new(cfg.robots.iter().map(|r| r.id.as_str()), cfg.silent_after_s),
@@ -147,6 +162,7 @@ pub fn run(cfg: &FleetConfig, config_path: Option<&Path>, opts: RunOptions) -> R
         started: Instant::now(),
         last_pose: [0.0; 3],
         same_host: opts.same_host,
+        view,
     }));
     let key = wire::tile().key_all_robots();
     let f = Arc::clone(&fleet);
@@ -224,7 +240,12 @@ pub fn run(cfg: &FleetConfig, config_path: Option<&Path>, opts: RunOptions) -> R
                 let mut f = lock(&fleet);
                 let t = f.started.elapsed().as_secs_f64();
                 f.robots.check(t);
-                report(&f, regions_served, regions_refused)
+                f.map.age(t, cfg.forget_period_s);
+                let text = report(&f, regions_served, regions_refused);
+                if let Some(v) = &f.view {
+                    v.log_status(&text);
+                }
+                text
             };
             if let Err(e) = status.put(text).wait() {
                 tracing::debug!(error = %e, "status not sent");
@@ -247,6 +268,9 @@ pub fn run(cfg: &FleetConfig, config_path: Option<&Path>, opts: RunOptions) -> R
         report(&f, regions_served, regions_refused)
     };
     let written = write_outputs(&fleet, &out_dir, &text);
+    if let Some(v) = lock(&fleet).view.take() {
+        v.stop();
+    }
     if let Err(e) = session.close().wait() {
         tracing::warn!(error = %e, "closing the Zenoh session");
     }
