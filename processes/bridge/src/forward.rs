@@ -46,6 +46,18 @@ impl RateLimit {
     }
 }
 
+impl RateLimit {
+    /// As [`Self::allow`], but only once the opening is `grace_ns` old: a
+    /// held sample gives the next fresh one that much time to go out in its
+    /// place (the bridge uses one cycle), so the newest goes first.
+    pub fn allow_after(&mut self, now_ns: u64, grace_ns: u64) -> bool {
+        match self.next_ns {
+            Some(next) if now_ns < next.saturating_add(grace_ns) => false,
+            _ => self.allow(now_ns),
+        }
+    }
+}
+
 /// Most processes whose heartbeats are limited separately; the rest share
 /// one limit (a group has 6–8 processes).
 pub const HEARTBEAT_ROLES: usize = 16;
@@ -175,6 +187,19 @@ mod tests {
         assert!(!l.allow(2_110 * MS));
         assert!(!l.allow(2_190 * MS));
         assert!(l.allow(2_200 * MS));
+    }
+
+    #[test]
+    fn a_held_sample_waits_a_grace_after_the_opening_then_goes() {
+        let mut l = RateLimit::new(5.0);
+        assert!(l.allow(0));
+        // Opening at 200 ms: not for the held one before 240 ms …
+        assert!(!l.allow_after(210 * MS, 40 * MS));
+        // … while a fresh sample takes it at once.
+        let mut fresh = l;
+        assert!(fresh.allow(210 * MS));
+        assert!(l.allow_after(240 * MS, 40 * MS));
+        assert!(!l.allow_after(300 * MS, 40 * MS), "the slot is booked: next at 400 ms");
     }
 
     #[test]

@@ -45,6 +45,11 @@ pub enum BridgeError {
     Declare { what: &'static str, key: String, detail: String },
 }
 
+/// How long past its key's opening a held sample waits for a fresher one:
+/// one 40 ms cycle, so a tile that comes on time goes out, not the one
+/// before it.
+const HOLD_GRACE_NS: u64 = 40_000_000;
+
 /// One bridged stream: its iceoryx2 consumer and its way out. Two parts so
 /// that the WaitSet can hold the consumer's listener while the loop updates
 /// the outlet.
@@ -141,8 +146,12 @@ impl<T: Debug + ZeroCopySend + Copy + Pod + 'static> Outlet<T> {
         if let Err(e) = drained {
             tracing::warn!(stream = self.stream.name, error = %e, "receive failed");
         }
-        // A quiet stream's held sample goes out at the limit's next opening.
-        if matches!(self.limiting, Limiting::Latest) && self.held.is_full() && self.limit.allow(now_ns) {
+        // A held sample goes out a cycle after the limit's next opening,
+        // unless a fresh one has gone out in its place by then.
+        if matches!(self.limiting, Limiting::Latest)
+            && self.held.is_full()
+            && self.limit.allow_after(now_ns, HOLD_GRACE_NS)
+        {
             self.flush();
         }
     }
