@@ -140,8 +140,17 @@ impl FleetConfig {
     }
 
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let cfg: Self = toml::from_str(text)
+        let mut cfg: Self = toml::from_str(text)
             .map_err(|e| ConfigError::Parse { origin: origin.to_string(), message: e.to_string() })?;
+        // A [zenoh] section without `mode` would take the robot side's
+        // default (peer); the server's is router, section or not.
+        let mode_given = toml::from_str::<toml::Table>(text)
+            .ok()
+            .and_then(|t| t.get("zenoh").and_then(|z| z.as_table()).map(|z| z.contains_key("mode")))
+            .unwrap_or(false);
+        if !mode_given {
+            cfg.zenoh.mode = ZenohMode::Router;
+        }
         let mut v = Violations::default();
         cfg.validate(&mut v);
         v.into_result(origin)?;
@@ -167,6 +176,10 @@ mod tests {
         assert_eq!(c.robots.len(), 2);
         assert_eq!(c.robot("b").unwrap().site, [30.0, 5.0, 90.0]);
         assert!(c.robot("c").is_none());
+        let partial = format!("[zenoh]\nlisten = [\"tcp/127.0.0.1:7000\"]\n{TWO}");
+        assert_eq!(FleetConfig::from_toml_str(&partial, "f").unwrap().zenoh.mode, ZenohMode::Router);
+        let peer = format!("[zenoh]\nmode = \"peer\"\n{TWO}");
+        assert_eq!(FleetConfig::from_toml_str(&peer, "f").unwrap().zenoh.mode, ZenohMode::Peer);
     }
 
     #[test]
