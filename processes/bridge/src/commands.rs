@@ -117,8 +117,8 @@ impl CommandServer {
 
     fn take(&mut self, query: Query) {
         let encoding = query.encoding().map(|e| e.to_string()).unwrap_or_default();
-        let payload = query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
-        let cmd = match wire::decode::<TurntableCommand>(&encoding, &payload) {
+        let payload = query.payload().map(|p| p.to_bytes());
+        let cmd = match wire::decode::<TurntableCommand>(&encoding, payload.as_deref().unwrap_or_default()) {
             Ok(c) => c,
             Err(e) => return self.refuse(&query, &format!("not a turntable command: {e}")),
         };

@@ -151,10 +151,16 @@ impl FleetConfig {
         if !mode_given {
             cfg.zenoh.mode = ZenohMode::Router;
         }
+        cfg.validated(origin)
+    }
+
+    /// Runs [`Validate`] (after command-line overrides too); violations
+    /// become an error naming `origin` and each key.
+    pub fn validated(self, origin: &str) -> Result<Self, ConfigError> {
         let mut v = Violations::default();
-        cfg.validate(&mut v);
+        self.validate(&mut v);
         v.into_result(origin)?;
-        Ok(cfg)
+        Ok(self)
     }
 
     pub fn robot(&self, id: &str) -> Option<&RobotEntry> {

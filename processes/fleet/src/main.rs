@@ -48,8 +48,7 @@ fn run() -> Result<()> {
         cfg.out_dir = std::env::current_dir()?.join(o);
     }
     // The overrides meet the same checks as the file.
-    let cfg =
-        tilt3d_fleet::FleetConfig::from_toml_str(&toml::to_string(&cfg)?, "the command line (--listen/--out-dir)")?;
+    let cfg = cfg.validated("the command line (--listen/--out-dir)")?;
     tilt3d_fleet::run(&cfg, Some(&cli.config), tilt3d_fleet::RunOptions { same_host: cli.same_host })?;
     Ok(())
 }

@@ -115,6 +115,27 @@ impl Fleet {
     }
 }
 
+impl Fleet {
+    /// The report as JSON text (`robots.json`, the status key, the view).
+    fn report(&self, regions_served: u64, regions_refused: u64) -> String {
+        serde_json::to_string_pretty(&FleetReport {
+            uptime_s: self.started.elapsed().as_secs_f64(),
+            tiles_merged: self.map.tiles_merged,
+            refused: self.refused,
+            regions_served,
+            regions_refused,
+            robots: &self.robots,
+        })
+        .unwrap_or_default()
+    }
+
+    /// The report after marking the robots silent that have been.
+    fn checked_report(&mut self, regions_served: u64, regions_refused: u64) -> String {
+        self.robots.check(self.started.elapsed().as_secs_f64());
+        self.report(regions_served, regions_refused)
+    }
+}
+
 /// The server's report (`robots.json`, the status key, the log at exit).
 #[derive(Debug, Clone, Serialize)]
 pub struct FleetReport<'a> {
@@ -188,17 +209,6 @@ pub fn run(cfg: &FleetConfig, config_path: Option<&Path>, opts: RunOptions) -> R
     let mut last_status = Instant::now();
     let mut last_export = Instant::now();
     let mut cut = Box::new(<GridTile as bytemuck::Zeroable>::zeroed());
-    let report = |f: &Fleet, served, refused| {
-        serde_json::to_string_pretty(&FleetReport {
-            uptime_s: f.started.elapsed().as_secs_f64(),
-            tiles_merged: f.map.tiles_merged,
-            refused: f.refused,
-            regions_served: served,
-            regions_refused: refused,
-            robots: &f.robots,
-        })
-        .unwrap_or_default()
-    };
     while !tilt3d_common::signals::termination_requested() {
         match queries.recv_timeout(Duration::from_millis(100)) {
             Ok(Some(q)) => {
@@ -238,10 +248,9 @@ pub fn run(cfg: &FleetConfig, config_path: Option<&Path>, opts: RunOptions) -> R
             last_status = now;
             let text = {
                 let mut f = lock(&fleet);
+                let text = f.checked_report(regions_served, regions_refused);
                 let t = f.started.elapsed().as_secs_f64();
-                f.robots.check(t);
                 f.map.age(t, cfg.forget_period_s);
-                let text = report(&f, regions_served, regions_refused);
                 if let Some(v) = &f.view {
                     v.log_status(&text);
                 }
@@ -254,19 +263,14 @@ pub fn run(cfg: &FleetConfig, config_path: Option<&Path>, opts: RunOptions) -> R
         if cfg.export_period_s > 0.0 && now.duration_since(last_export).as_secs_f64() >= cfg.export_period_s {
             last_export = now;
             // The report first: write_outputs takes the lock itself.
-            let text = report(&lock(&fleet), regions_served, regions_refused);
+            let text = lock(&fleet).report(regions_served, regions_refused);
             if let Err(e) = write_outputs(&fleet, &out_dir, &text) {
                 tracing::warn!(error = %e, "periodic fleet export failed");
             }
         }
     }
     drop(_tiles);
-    let text = {
-        let mut f = lock(&fleet);
-        let t = f.started.elapsed().as_secs_f64();
-        f.robots.check(t);
-        report(&f, regions_served, regions_refused)
-    };
+    let text = lock(&fleet).checked_report(regions_served, regions_refused);
     let written = write_outputs(&fleet, &out_dir, &text);
     if let Some(v) = lock(&fleet).view.take() {
         v.stop();
