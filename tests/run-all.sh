@@ -47,6 +47,12 @@ if ! python3 -c "import zenoh" >/dev/null 2>&1; then
   python3 -m pip install --quiet --disable-pip-version-check --root-user-action=ignore eclipse-zenoh==1.10.2 \
     || echo "warning: could not install eclipse-zenoh; the bridge test will fail" >&2
 fi
+# ROS 2 tools without ROS read the bridge's ROS 2 node (tests/tests/ros2.rs).
+if ! python3 -c "import rosbags, pamoja.ros2, zenoh_ros2_sdk" >/dev/null 2>&1; then
+  python3 -m pip install --quiet --disable-pip-version-check --root-user-action=ignore \
+    rosbags==0.11.9 pamoja-ros2==0.2.0 zenoh-ros2-sdk==0.1.8 eclipse-zenoh==1.10.2 \
+    || echo "warning: could not install rosbags, pamoja-ros2 and zenoh-ros2-sdk; the ROS 2 test will fail" >&2
+fi
 if [ ! -d tests/viz/node_modules ]; then
   npm ci --prefix tests/viz --no-audit --no-fund --loglevel=error >/dev/null \
     || echo "warning: npm ci in tests/viz failed (Node.js and npm needed); the viz test will fail" >&2

@@ -13,6 +13,9 @@ fn example_and_sim_configs_load() {
         let c = RobotConfig::load(&root.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
         assert_eq!(c.scanner.cycle_ms, 40, "{f}");
     }
+    // The example's [bridge.ros2] documents the defaults: they must agree.
+    let c = RobotConfig::load(&root.join("deploy/robot.example.toml")).unwrap();
+    assert_eq!(c.bridge.ros2, tilt3d_config::Ros2Config::default());
 }
 
 #[test]

@@ -145,9 +145,9 @@ pub struct StreamCounters {
     pub dropped_rate: u64,
     /// Samples Zenoh refused to take (the put failed).
     pub dropped_link: u64,
-    /// Samples that left the iceoryx2 queue before the bridge read them
-    /// (gaps in `seq`; safe overflow, docs/iceoryx2-notes.md §1.7).
-    pub lost_ipc: u64,
+    /// Samples that could not become this output's message (a NaN pose for
+    /// TF, an unknown range unit for a LaserScan).
+    pub refused: u64,
     /// Payload bytes handed to Zenoh.
     pub bytes: u64,
 }

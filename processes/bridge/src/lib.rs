@@ -10,10 +10,12 @@
 //! - [`session`]: a Zenoh session from the `[bridge.zenoh]` settings;
 //! - [`commands`]: turntable commands from Zenoh, through the group's own
 //!   command service (off by default);
+//! - [`ros2`]: the map as a ROS 2 node on `rmw_zenoh` sees it (off by default);
 //! - [`run`]: the loop (iceoryx2 WaitSet in, Zenoh publishers out).
 
 pub mod commands;
 pub mod forward;
+pub mod ros2;
 pub mod run;
 pub mod session;
 pub mod wire;

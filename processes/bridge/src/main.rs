@@ -11,7 +11,10 @@ use clap::Parser;
 /// sample the wire type's bytes with an encoding that names type and wire
 /// version. Rates, endpoints and access control come from the [bridge]
 /// section of the robot configuration; turntable commands from Zenoh are
-/// served only with bridge.commands = true. SIGINT/SIGTERM stop it.
+/// served only with bridge.commands = true. With bridge.ros2.enabled (or
+/// --ros2) the same session also carries a ROS 2 node for rmw_zenoh peers:
+/// ~/costmap, ~/elevation, ~/front_strip, ~/scan and /tf. SIGINT/SIGTERM
+/// stop it.
 #[derive(Parser, Debug)]
 #[command(version, about)]
 struct Cli {
@@ -24,9 +27,15 @@ struct Cli {
     /// Override bridge.zenoh.connect (repeatable), e.g. tcp/10.0.0.5:7447.
     #[arg(long)]
     connect: Vec<String>,
+    /// Override bridge.zenoh.listen (repeatable), e.g. tcp/0.0.0.0:7447.
+    #[arg(long)]
+    listen: Vec<String>,
     /// Serve turntable commands from Zenoh (as bridge.commands = true).
     #[arg(long)]
     commands: bool,
+    /// Publish the map as a ROS 2 node on rmw_zenoh (as bridge.ros2.enabled = true).
+    #[arg(long)]
+    ros2: bool,
     /// Print the effective [bridge] section and exit.
     #[arg(long)]
     print_config: bool,
@@ -45,9 +54,13 @@ fn run() -> Result<()> {
     if !cli.connect.is_empty() {
         cfg.bridge.zenoh.connect = cli.connect;
     }
+    if !cli.listen.is_empty() {
+        cfg.bridge.zenoh.listen = cli.listen;
+    }
     cfg.bridge.commands |= cli.commands;
+    cfg.bridge.ros2.enabled |= cli.ros2;
     // The overrides go through the same checks as the file.
-    let cfg = cfg.validated("the command line (--robot-id/--connect)")?;
+    let cfg = cfg.validated("the command line (--robot-id/--connect/--listen)")?;
     if cli.print_config {
         print!("{}", toml_section(&cfg));
         return Ok(());
@@ -61,11 +74,12 @@ fn run() -> Result<()> {
             forwarded = c.forwarded,
             dropped_rate = c.dropped_rate,
             dropped_link = c.dropped_link,
-            lost_ipc = c.lost_ipc,
+            refused = c.refused,
             bytes = c.bytes,
             "bridge stopping"
         );
     }
+    tracing::info!(lost_ipc = report.lost_ipc, "bridge stopped");
     Ok(())
 }
 

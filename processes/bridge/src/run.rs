@@ -50,12 +50,41 @@ pub enum BridgeError {
 /// before it.
 const HOLD_GRACE_NS: u64 = 40_000_000;
 
-/// One bridged stream: its iceoryx2 consumer and its way out. Two parts so
-/// that the WaitSet can hold the consumer's listener while the loop updates
-/// the outlet.
-struct Lane<T: Debug + ZeroCopySend + Copy + 'static> {
-    consumer: Consumer<T>,
-    out: Outlet<T>,
+/// What became of one sample handed to a [`Sink`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Sent {
+    /// Handed to Zenoh, this many payload bytes.
+    Bytes(usize),
+    /// Zenoh refused it (the session is closing).
+    LinkDown,
+    /// The sample cannot be turned into this output (a NaN pose for TF, an
+    /// unknown range unit for a LaserScan): counted, never sent.
+    Refused,
+}
+
+/// One way out for a stream's samples: the wire bytes on the bridge's own
+/// key, or a ROS 2 message (`crate::ros2::node`).
+pub trait Sink<T> {
+    fn send(&mut self, s: &T) -> Sent;
+}
+
+/// The group's own stream: the wire type's bytes as they are.
+struct RawSink {
+    publisher: zenoh::pubsub::Publisher<'static>,
+}
+
+impl<T: Pod> Sink<T> for RawSink {
+    fn send(&mut self, s: &T) -> Sent {
+        let bytes = bytemuck::bytes_of(s);
+        // The one copy: out of shared memory into the buffer Zenoh sends from.
+        match self.publisher.put(ZBytes::from(bytes)).wait() {
+            Ok(()) => Sent::Bytes(bytes.len()),
+            Err(e) => {
+                tracing::debug!(error = %e, "put failed");
+                Sent::LinkDown
+            }
+        }
+    }
 }
 
 /// How a stream's samples meet its rate limit.
@@ -66,88 +95,61 @@ enum Limiting<T> {
     /// Per process role (`role` reads it), dropping the rest: heartbeats,
     /// one service with many senders.
     PerRole { role: fn(&T) -> &[u8; NAME_BYTES], limit: Box<PerRoleLimit> },
+    /// Every sample (a tap that keeps the newest state for another sink).
+    Every,
 }
 
-/// A stream's Zenoh publisher, rate limit, held sample and counters.
+/// One output of a stream: its sink, rate limit, held sample and counters.
 struct Outlet<T: Copy> {
-    stream: Stream,
-    publisher: zenoh::pubsub::Publisher<'static>,
+    name: &'static str,
+    sink: Box<dyn Sink<T>>,
     limiting: Limiting<T>,
     limit: RateLimit,
     held: LatestSlot<T>,
-    seq: SeqGaps,
     counters: StreamCounters,
 }
 
-impl<T: Debug + ZeroCopySend + Copy + Pod + 'static> Lane<T> {
-    fn new(
-        ipc: &Ipc,
-        session: &zenoh::Session,
-        robot: &str,
-        stream: Stream,
-        hz: f64,
-        (priority, limiting): (Priority, Limiting<T>),
-    ) -> Result<Option<Self>, BridgeError> {
+impl<T: Copy + Pod> Outlet<T> {
+    /// `None` when `hz` is 0 (the output is off).
+    fn new(name: &'static str, hz: f64, limiting: Limiting<T>, sink: Box<dyn Sink<T>>) -> Option<Self> {
         let limit = RateLimit::new(hz);
-        if limit.is_off() {
-            return Ok(None);
-        }
-        let key = stream.key(robot);
-        let publisher = session
-            .declare_publisher(key.clone())
-            .encoding(Encoding::from(wire::encoding_of::<T>()))
-            .congestion_control(CongestionControl::Drop)
-            .priority(priority)
-            .wait()
-            .map_err(|e| BridgeError::Declare { what: "publisher", key: key.clone(), detail: e.to_string() })?;
-        let consumer = ipc.consumer::<T>(stream.service)?;
-        tracing::info!(service = stream.service, key, hz, "bridging");
-        let out = Outlet {
-            stream,
-            publisher,
+        (matches!(limiting, Limiting::Every) || !limit.is_off()).then(|| Self {
+            name,
+            sink,
             limiting,
             limit,
             held: LatestSlot::default(),
-            seq: SeqGaps::default(),
             counters: StreamCounters::default(),
-        };
-        Ok(Some(Self { consumer, out }))
+        })
     }
-}
 
-impl<T: Debug + ZeroCopySend + Copy + Pod + 'static> Outlet<T> {
-    /// Drains `consumer`'s queue at `now_ns`; `seq` gives a sample's sequence number.
-    fn pump(&mut self, consumer: &Consumer<T>, now_ns: u64, seq: impl Fn(&T) -> u64) {
-        let drained = consumer.drain(|s| {
-            let before = self.seq.lost;
-            self.seq.see(seq(s));
-            self.counters.lost_ipc += self.seq.lost - before;
-            match &mut self.limiting {
-                Limiting::Latest if self.limit.allow(now_ns) => {
-                    if self.held.clear() {
-                        self.counters.dropped_rate += 1;
-                    }
-                    self.send(s);
+    fn offer(&mut self, s: &T, now_ns: u64) {
+        match &mut self.limiting {
+            Limiting::Every => self.send(s),
+            Limiting::Latest if self.limit.allow(now_ns) => {
+                if self.held.clear() {
+                    self.counters.dropped_rate += 1;
                 }
-                Limiting::Latest => {
-                    if self.held.hold(s) {
-                        self.counters.dropped_rate += 1;
-                    }
-                }
-                Limiting::PerRole { role, limit } => {
-                    if limit.allow(role(s), now_ns) {
-                        self.send(s);
-                    } else {
-                        self.counters.dropped_rate += 1;
-                    }
+                self.send(s);
+            }
+            Limiting::Latest => {
+                if self.held.hold(s) {
+                    self.counters.dropped_rate += 1;
                 }
             }
-        });
-        if let Err(e) = drained {
-            tracing::warn!(stream = self.stream.name, error = %e, "receive failed");
+            Limiting::PerRole { role, limit } => {
+                if limit.allow(role(s), now_ns) {
+                    self.send(s);
+                } else {
+                    self.counters.dropped_rate += 1;
+                }
+            }
         }
-        // A held sample goes out a cycle after the limit's next opening,
-        // unless a fresh one has gone out in its place by then.
+    }
+
+    /// A held sample goes out a cycle after the limit's next opening,
+    /// unless a fresh one has gone out in its place by then.
+    fn tick(&mut self, now_ns: u64) {
         if matches!(self.limiting, Limiting::Latest)
             && self.held.is_full()
             && self.limit.allow_after(now_ns, HOLD_GRACE_NS)
@@ -164,33 +166,188 @@ impl<T: Debug + ZeroCopySend + Copy + Pod + 'static> Outlet<T> {
     }
 
     fn send(&mut self, s: &T) {
-        let bytes = bytemuck::bytes_of(s);
-        // The one copy: out of shared memory into the buffer Zenoh sends from.
-        match self.publisher.put(ZBytes::from(bytes)).wait() {
-            Ok(()) => {
+        match self.sink.send(s) {
+            Sent::Bytes(n) => {
                 self.counters.forwarded += 1;
-                self.counters.bytes += bytes.len() as u64;
+                self.counters.bytes += n as u64;
             }
-            Err(e) => {
-                self.counters.dropped_link += 1;
-                tracing::debug!(stream = self.stream.name, error = %e, "put failed");
-            }
+            Sent::LinkDown => self.counters.dropped_link += 1,
+            Sent::Refused => self.counters.refused += 1,
         }
     }
 }
 
-/// A lane's counters; zero for a stream that is not bridged.
-fn counters<T: Debug + ZeroCopySend + Copy + 'static>(lane: &Option<Lane<T>>) -> StreamCounters {
-    lane.as_ref().map(|l| l.out.counters).unwrap_or_default()
+/// One iceoryx2 service the bridge reads, and every output its samples go
+/// to. Two parts so that the WaitSet can hold the consumer's listener while
+/// the loop updates the outputs.
+struct Lane<T: Debug + ZeroCopySend + Copy + 'static> {
+    consumer: Consumer<T>,
+    outs: Outputs<T>,
+}
+
+struct Outputs<T: Copy> {
+    list: Vec<Outlet<T>>,
+    seq: SeqGaps,
+}
+
+impl<T: Debug + ZeroCopySend + Copy + Pod + 'static> Lane<T> {
+    /// `None` when no output wants the service.
+    fn new(ipc: &Ipc, service: &'static str, outs: Vec<Option<Outlet<T>>>) -> Result<Option<Self>, BridgeError> {
+        let list: Vec<Outlet<T>> = outs.into_iter().flatten().collect();
+        if list.is_empty() {
+            return Ok(None);
+        }
+        let consumer = ipc.consumer::<T>(service)?;
+        Ok(Some(Self { consumer, outs: Outputs { list, seq: SeqGaps::default() } }))
+    }
+}
+
+impl<T: Debug + ZeroCopySend + Copy + Pod + 'static> Outputs<T> {
+    /// Drains `consumer`'s queue at `now_ns` into every output; `seq` gives
+    /// a sample's sequence number (None: gaps not counted, see heartbeats).
+    fn pump(&mut self, ipc: &Ipc, consumer: &Consumer<T>, now_ns: u64, seq: Option<fn(&T) -> u64>) {
+        if consumer.take_events().producer_dead {
+            ipc.cleanup_dead_nodes();
+        }
+        let (gaps, list) = (&mut self.seq, &mut self.list);
+        let drained = consumer.drain(|s| {
+            if let Some(seq) = seq {
+                gaps.see(seq(s));
+            }
+            for o in list.iter_mut() {
+                o.offer(s, now_ns);
+            }
+        });
+        if let Err(e) = drained {
+            tracing::warn!(service = consumer.service(), error = %e, "receive failed");
+        }
+        for o in &mut self.list {
+            o.tick(now_ns);
+        }
+    }
+
+    fn flush(&mut self) {
+        for o in &mut self.list {
+            o.flush();
+        }
+    }
+}
+
+/// The group's own key of `stream`: a publisher of the wire bytes.
+fn raw_outlet<T: Copy + Pod + ZeroCopySend + 'static>(
+    session: &zenoh::Session,
+    robot: &str,
+    stream: Stream,
+    hz: f64,
+    (priority, limiting): (Priority, Limiting<T>),
+) -> Result<Option<Outlet<T>>, BridgeError> {
+    if RateLimit::new(hz).is_off() {
+        return Ok(None);
+    }
+    let key = stream.key(robot);
+    let publisher = session
+        .declare_publisher(key.clone())
+        .encoding(Encoding::from(wire::encoding_of::<T>()))
+        .congestion_control(CongestionControl::Drop)
+        .priority(priority)
+        .wait()
+        .map_err(|e| BridgeError::Declare { what: "publisher", key: key.clone(), detail: e.to_string() })?;
+    tracing::info!(service = stream.service, key, hz, "bridging");
+    Ok(Outlet::new(stream.name, hz, limiting, Box::new(RawSink { publisher })))
+}
+
+/// The counters of the output `name` of `lane`; zero when it is off.
+fn counters<T: Debug + ZeroCopySend + Copy + 'static>(lane: &Option<Lane<T>>, name: &str) -> StreamCounters {
+    lane.as_ref().and_then(|l| l.outs.list.iter().find(|o| o.name == name)).map(|o| o.counters).unwrap_or_default()
+}
+
+fn lost<T: Debug + ZeroCopySend + Copy + 'static>(lane: &Option<Lane<T>>) -> u64 {
+    lane.as_ref().map_or(0, |l| l.outs.seq.lost)
 }
 
 /// What the bridge did, for its heartbeat and the log at exit.
 #[derive(Debug, Clone, Default)]
 pub struct BridgeReport {
+    /// Every output by name: the group's keys (`tile`, …) and the ROS 2 topics (`ros2_costmap`, …).
     pub streams: Vec<(&'static str, StreamCounters)>,
+    /// Samples that left an iceoryx2 queue before the bridge read them
+    /// (gaps in `seq`; safe overflow, docs/iceoryx2-notes.md §1.7).
+    pub lost_ipc: u64,
     pub commands_served: u64,
     pub commands_refused: u64,
     pub commands_bad: u64,
+}
+
+/// Names of the ROS 2 outputs (counters, report).
+const ROS2_COSTMAP: &str = "ros2_costmap";
+const ROS2_ELEVATION: &str = "ros2_elevation";
+const ROS2_FRONT_STRIP: &str = "ros2_front_strip";
+const ROS2_TF: &str = "ros2_tf";
+const ROS2_SCAN: &str = "ros2_scan";
+const ROS2_TABLE_TAP: &str = "ros2_table_tap";
+
+/// The ROS 2 node's outputs, one per lane (each `None` when off).
+#[derive(Default)]
+struct Ros2Outlets {
+    costmap: Option<Outlet<GridTile>>,
+    elevation: Option<Outlet<GridTile>>,
+    front_strip: Option<Outlet<FlatnessVerdict>>,
+    tf: Option<Outlet<PoseStamped>>,
+    table_tap: Option<Outlet<TurntableState>>,
+    scan: Option<Outlet<ScanPacket>>,
+}
+
+fn ros2_outlets(
+    session: &zenoh::Session,
+    cfg: &RobotConfig,
+) -> Result<(Option<crate::ros2::node::Ros2Node>, Ros2Outlets), BridgeError> {
+    use crate::ros2::node::{CostmapSink, ElevationSink, FrontStripSink, LaserScanSink, Ros2Node, TableTap, TfSink};
+    use tilt3d_ros2::graph::{self, Qos};
+    let r = &cfg.bridge.ros2;
+    if !r.enabled {
+        return Ok((None, Ros2Outlets::default()));
+    }
+    let mut node = Ros2Node::declare(session, r)?;
+    let mut out = Ros2Outlets::default();
+    let on = |hz: f64| !RateLimit::new(hz).is_off();
+    // A map layer keeps one message: a late subscriber wants the newest only.
+    if on(r.rates.costmap_hz) {
+        let t = node.topic(session, "~/costmap", &graph::OCCUPANCY_GRID, Qos::reliable(1), Priority::Data)?;
+        out.costmap =
+            Outlet::new(ROS2_COSTMAP, r.rates.costmap_hz, Limiting::Latest, Box::new(CostmapSink::new(t, cfg)));
+    }
+    if on(r.rates.elevation_hz) {
+        let t = node.topic(session, "~/elevation", &graph::OCCUPANCY_GRID, Qos::reliable(1), Priority::DataLow)?;
+        out.elevation =
+            Outlet::new(ROS2_ELEVATION, r.rates.elevation_hz, Limiting::Latest, Box::new(ElevationSink::new(t, cfg)));
+    }
+    if on(r.rates.front_strip_hz) {
+        let t = node.topic(session, "~/front_strip", &graph::FRONT_STRIP, Qos::reliable(10), Priority::DataHigh)?;
+        out.front_strip = Outlet::new(
+            ROS2_FRONT_STRIP,
+            r.rates.front_strip_hz,
+            Limiting::Latest,
+            Box::new(FrontStripSink::new(t, &r.frames)),
+        );
+    }
+    if on(r.rates.tf_hz) {
+        // tf2's own publishers' depth.
+        let t = node.topic(session, "/tf", &graph::TF_MESSAGE, Qos::reliable(100), Priority::Data)?;
+        let table = crate::ros2::node::TableCell::default();
+        out.table_tap = Outlet::new(ROS2_TABLE_TAP, 0.0, Limiting::Every, Box::new(TableTap(table.clone())));
+        out.tf = Outlet::new(
+            ROS2_TF,
+            r.rates.tf_hz,
+            Limiting::Latest,
+            Box::new(TfSink::new(t, &r.frames, &cfg.mount, table)),
+        );
+    }
+    if on(r.rates.scan_hz) {
+        let t = node.topic(session, "~/scan", &graph::LASER_SCAN, Qos::sensor(5), Priority::Background)?;
+        out.scan =
+            Outlet::new(ROS2_SCAN, r.rates.scan_hz, Limiting::Latest, Box::new(LaserScanSink::new(t, &r.frames)));
+    }
+    Ok((Some(node), out))
 }
 
 /// Runs until SIGINT/SIGTERM (or the WaitSet fails).
@@ -200,44 +357,49 @@ pub fn run(cfg: &RobotConfig, config_path: Option<&Path>) -> Result<BridgeReport
     let session = crate::session::open(&b.zenoh, config_path)?;
     let robot = b.robot_id.as_str();
     let r = &b.rates;
+    let (ros2_node, ros) = ros2_outlets(&session, cfg)?;
     // The map and the verdicts before the bulk: Zenoh sends higher priorities first.
-    let mut tiles =
-        Lane::<GridTile>::new(&ipc, &session, robot, wire::tile(), r.tile_hz, (Priority::Data, Limiting::Latest))?;
-    let mut verdicts = Lane::<FlatnessVerdict>::new(
+    let mut tiles = Lane::new(
         &ipc,
-        &session,
-        robot,
-        wire::flatness(),
-        r.flatness_hz,
-        (Priority::DataHigh, Limiting::Latest),
+        wire::tile().service,
+        vec![
+            raw_outlet(&session, robot, wire::tile(), r.tile_hz, (Priority::Data, Limiting::Latest))?,
+            ros.costmap,
+            ros.elevation,
+        ],
     )?;
-    let mut poses =
-        Lane::<PoseStamped>::new(&ipc, &session, robot, wire::pose(), r.pose_hz, (Priority::Data, Limiting::Latest))?;
-    let mut table = Lane::<TurntableState>::new(
+    let mut verdicts = Lane::new(
         &ipc,
-        &session,
-        robot,
-        wire::turntable(),
-        r.turntable_hz,
-        (Priority::DataLow, Limiting::Latest),
+        wire::flatness().service,
+        vec![
+            raw_outlet(&session, robot, wire::flatness(), r.flatness_hz, (Priority::DataHigh, Limiting::Latest))?,
+            ros.front_strip,
+        ],
+    )?;
+    let mut poses = Lane::new(
+        &ipc,
+        wire::pose().service,
+        vec![raw_outlet(&session, robot, wire::pose(), r.pose_hz, (Priority::Data, Limiting::Latest))?, ros.tf],
+    )?;
+    let mut table = Lane::new(
+        &ipc,
+        wire::turntable().service,
+        vec![
+            raw_outlet(&session, robot, wire::turntable(), r.turntable_hz, (Priority::DataLow, Limiting::Latest))?,
+            ros.table_tap,
+        ],
     )?;
     let per_role =
         Limiting::PerRole { role: |h: &Heartbeat| &h.role, limit: Box::new(PerRoleLimit::new(r.heartbeat_hz)) };
-    let mut heartbeats = Lane::<Heartbeat>::new(
+    let mut heartbeats = Lane::new(
         &ipc,
-        &session,
-        robot,
-        wire::heartbeat(),
-        r.heartbeat_hz,
-        (Priority::DataLow, per_role),
+        wire::heartbeat().service,
+        vec![raw_outlet(&session, robot, wire::heartbeat(), r.heartbeat_hz, (Priority::DataLow, per_role))?],
     )?;
-    let mut scans = Lane::<ScanPacket>::new(
+    let mut scans = Lane::new(
         &ipc,
-        &session,
-        robot,
-        wire::scan(),
-        r.scan_hz,
-        (Priority::Background, Limiting::Latest),
+        wire::scan().service,
+        vec![raw_outlet(&session, robot, wire::scan(), r.scan_hz, (Priority::Background, Limiting::Latest))?, ros.scan],
     )?;
     let mut commands = if b.commands { Some(CommandServer::new(&ipc, &session, robot)?) } else { None };
     let mut heartbeat = HeartbeatPublisher::new(&ipc)?;
@@ -267,7 +429,7 @@ pub fn run(cfg: &RobotConfig, config_path: Option<&Path>) -> Result<BridgeReport
     let started = Instant::now();
     let mut peers = 0usize;
     let mut peers_checked: Option<Instant> = None;
-    tracing::info!(robot, commands = b.commands, "bridge running");
+    tracing::info!(robot, commands = b.commands, ros2 = ros2_node.is_some(), "bridge running");
     loop {
         if ipc.shutdown_requested() {
             break;
@@ -281,26 +443,26 @@ pub fn run(cfg: &RobotConfig, config_path: Option<&Path>) -> Result<BridgeReport
             }
         }
         let now = monotonic_ns();
-        macro_rules! pump {
-            ($lane:expr, $seq:expr) => {
-                if let Some(Lane { ref consumer, ref mut out }) = $lane {
-                    if consumer.take_events().producer_dead {
-                        ipc.cleanup_dead_nodes();
-                    }
-                    out.pump(consumer, now, $seq);
-                }
-            };
+        // The turntable before the poses: TF takes the newest table state.
+        if let Some(Lane { ref consumer, ref mut outs }) = verdicts {
+            outs.pump(&ipc, consumer, now, Some(|v: &FlatnessVerdict| v.seq));
         }
-        pump!(verdicts, |v: &FlatnessVerdict| v.seq);
-        pump!(tiles, |t: &GridTile| t.seq);
-        pump!(poses, |p: &PoseStamped| p.seq);
-        pump!(table, |s: &TurntableState| s.seq);
-        pump!(scans, |s: &ScanPacket| s.seq);
-        if let Some(Lane { ref consumer, ref mut out }) = heartbeats {
-            let _ = consumer.take_events();
-            // Heartbeats of all processes share one service; sequence numbers
-            // are per process, so gaps are not counted here.
-            out.pump(consumer, now, |_| 0);
+        if let Some(Lane { ref consumer, ref mut outs }) = tiles {
+            outs.pump(&ipc, consumer, now, Some(|t: &GridTile| t.seq));
+        }
+        if let Some(Lane { ref consumer, ref mut outs }) = table {
+            outs.pump(&ipc, consumer, now, Some(|s: &TurntableState| s.seq));
+        }
+        if let Some(Lane { ref consumer, ref mut outs }) = poses {
+            outs.pump(&ipc, consumer, now, Some(|p: &PoseStamped| p.seq));
+        }
+        if let Some(Lane { ref consumer, ref mut outs }) = scans {
+            outs.pump(&ipc, consumer, now, Some(|s: &ScanPacket| s.seq));
+        }
+        // Heartbeats of all processes share one service; sequence numbers
+        // are per process, so gaps are not counted here.
+        if let Some(Lane { ref consumer, ref mut outs }) = heartbeats {
+            outs.pump(&ipc, consumer, now, None);
         }
         if let Some(c) = commands.as_mut() {
             c.serve();
@@ -310,9 +472,21 @@ pub fn run(cfg: &RobotConfig, config_path: Option<&Path>) -> Result<BridgeReport
             peers = crate::session::connected(&session);
             peers_checked = Some(Instant::now());
         }
-        let (kt, kv, kp, ks) = (counters(&tiles), counters(&verdicts), counters(&poses), counters(&scans));
-        let (kh, ktt) = (counters(&heartbeats), counters(&table));
+        let kt = counters(&tiles, wire::tile().name);
+        let kv = counters(&verdicts, wire::flatness().name);
+        let kp = counters(&poses, wire::pose().name);
+        let ks = counters(&scans, wire::scan().name);
+        let kh = counters(&heartbeats, wire::heartbeat().name);
+        let ktt = counters(&table, wire::turntable().name);
+        let ros: [StreamCounters; 5] = [
+            counters(&tiles, ROS2_COSTMAP),
+            counters(&tiles, ROS2_ELEVATION),
+            counters(&verdicts, ROS2_FRONT_STRIP),
+            counters(&poses, ROS2_TF),
+            counters(&scans, ROS2_SCAN),
+        ];
         let all = [kt, kv, kp, ks, kh, ktt];
+        let lost_ipc = lost(&tiles) + lost(&verdicts) + lost(&poses) + lost(&table) + lost(&scans);
         let (cs, cr, cb) = commands.as_ref().map(|c| c.counts()).unwrap_or_default();
         heartbeat.tick(&[
             ("forwarded_tile", kt.forwarded),
@@ -327,44 +501,47 @@ pub fn run(cfg: &RobotConfig, config_path: Option<&Path>) -> Result<BridgeReport
             ("dropped_rate_heartbeat", kh.dropped_rate),
             ("dropped_rate_turntable", ktt.dropped_rate),
             ("dropped_rate_scan", ks.dropped_rate),
-            ("dropped_link", all.iter().map(|c| c.dropped_link).sum()),
-            ("lost_ipc", all.iter().map(|c| c.lost_ipc).sum()),
-            ("bytes_sent", all.iter().map(|c| c.bytes).sum()),
+            ("dropped_link", all.iter().chain(&ros).map(|c| c.dropped_link).sum()),
+            ("lost_ipc", lost_ipc),
+            ("bytes_sent", all.iter().chain(&ros).map(|c| c.bytes).sum()),
             ("zenoh_connected", peers as u64),
             ("commands_served", cs),
             ("commands_refused", cr),
             ("commands_bad", cb),
             ("uptime_s", started.elapsed().as_secs()),
+            ("ros2_published", ros.iter().map(|c| c.forwarded).sum()),
+            ("ros2_costmaps", ros[0].forwarded),
+            ("ros2_refused", ros.iter().map(|c| c.refused).sum()),
         ])?;
     }
     // The newest state held back by a limit (the run's last tile, say) still goes out.
     macro_rules! flush {
         ($($lane:expr),*) => {
-            $(if let Some(Lane { ref mut out, .. }) = $lane {
-                out.flush();
+            $(if let Some(Lane { ref mut outs, .. }) = $lane {
+                outs.flush();
             })*
         };
     }
     flush!(tiles, verdicts, poses, table, scans);
-    let mut report = BridgeReport::default();
-    let mut push = |s: Stream, c: StreamCounters| report.streams.push((s.name, c));
-    for (s, c) in [
-        (wire::tile(), tiles.as_ref().map(|l| l.out.counters)),
-        (wire::flatness(), verdicts.as_ref().map(|l| l.out.counters)),
-        (wire::pose(), poses.as_ref().map(|l| l.out.counters)),
-        (wire::turntable(), table.as_ref().map(|l| l.out.counters)),
-        (wire::heartbeat(), heartbeats.as_ref().map(|l| l.out.counters)),
-        (wire::scan(), scans.as_ref().map(|l| l.out.counters)),
-    ] {
-        if let Some(c) = c {
-            push(s, c);
-        }
+    let mut report = BridgeReport {
+        lost_ipc: lost(&tiles) + lost(&verdicts) + lost(&poses) + lost(&table) + lost(&scans),
+        ..BridgeReport::default()
+    };
+    macro_rules! report {
+        ($($lane:expr),*) => {
+            $(if let Some(l) = &$lane {
+                for o in l.outs.list.iter().filter(|o| o.name != ROS2_TABLE_TAP) {
+                    report.streams.push((o.name, o.counters));
+                }
+            })*
+        };
     }
+    report!(tiles, verdicts, poses, table, heartbeats, scans);
     if let Some(c) = &commands {
         (report.commands_served, report.commands_refused, report.commands_bad) = c.counts();
     }
     drop(guards);
-    drop((tiles, verdicts, poses, table, heartbeats, scans, commands));
+    drop((tiles, verdicts, poses, table, heartbeats, scans, commands, ros2_node));
     if let Err(e) = session.close().wait() {
         tracing::warn!(error = %e, "closing the Zenoh session");
     }

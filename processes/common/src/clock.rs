@@ -74,3 +74,35 @@ mod tests {
         assert!(monotonic_ns() >= deadline);
     }
 }
+
+/// Maps the group's CLOCK_MONOTONIC stamps to the wall-clock nanoseconds
+/// that tools outside the group compare stamps in (MCAP log times, Foxglove
+/// and ROS 2 timestamps), by one offset measured once: stamps keep their
+/// spacing exactly, and a wall-clock step later moves nothing. Recordings
+/// store the offset (tilt3d-viz) so the original stamps can be recovered.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct StampClock {
+    /// unix-epoch ns − CLOCK_MONOTONIC ns.
+    pub unix_minus_monotonic_ns: i64,
+}
+
+impl StampClock {
+    /// The offset between the wall clock and CLOCK_MONOTONIC now.
+    pub fn measure() -> Self {
+        let mono = monotonic_ns() as i64;
+        let unix = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_nanos() as i64)
+            .unwrap_or(0);
+        Self { unix_minus_monotonic_ns: unix - mono }
+    }
+
+    /// Stamps used as they are (log time = monotonic stamp).
+    pub const IDENTITY: Self = Self { unix_minus_monotonic_ns: 0 };
+
+    /// Unix-epoch ns of a monotonic stamp; saturates instead of wrapping.
+    pub fn unix_ns(&self, stamp_ns: u64) -> u64 {
+        let t = i128::from(stamp_ns) + i128::from(self.unix_minus_monotonic_ns);
+        t.clamp(0, i128::from(u64::MAX)) as u64
+    }
+}

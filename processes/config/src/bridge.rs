@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-use crate::{Validate, Violations};
+use crate::{Ros2Config, Validate, Violations};
 
 /// A Zenoh session's role (the `mode` of Zenoh's own configuration).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -150,6 +150,8 @@ pub struct BridgeConfig {
     /// refusals as a local command. Off by default: who may move the
     /// scanner is decided in Zenoh's access control first.
     pub commands: bool,
+    /// The map as a ROS 2 node on `rmw_zenoh` (off by default).
+    pub ros2: Ros2Config,
 }
 
 impl Default for BridgeConfig {
@@ -159,6 +161,7 @@ impl Default for BridgeConfig {
             zenoh: ZenohLink::default(),
             rates: BridgeRates::default(),
             commands: false,
+            ros2: Ros2Config::default(),
         }
     }
 }
@@ -185,6 +188,7 @@ impl Validate for BridgeConfig {
         }
         v.section("zenoh", |v| self.zenoh.validate(v));
         v.section("rates", |v| self.rates.validate(v));
+        v.section("ros2", |v| self.ros2.validate(v));
     }
 }
 

@@ -15,6 +15,7 @@ pub mod limits;
 mod mapping;
 mod mount;
 mod process;
+mod ros2;
 mod scanner;
 mod turntable;
 pub mod validate;
@@ -26,6 +27,7 @@ pub use mapping::{
 };
 pub use mount::MountConfig;
 pub use process::{IpcConfig, LogConfig, PoseConfig, RealtimeConfig, RealtimePolicy};
+pub use ros2::{Ros2Config, Ros2Frames, Ros2Rates, TraversabilityConfig, check_namespace};
 pub use scanner::{AcquisitionMode, ScannerConfig, ScannerUnit};
 pub use turntable::{TurntableConfig, TurntableLimits, TurntableSegment};
 pub use validate::{ConfigError, Validate, Violations};

@@ -34,40 +34,15 @@ pub mod frame {
     pub const SCANNER: &str = "scanner";
 }
 
-/// Maps the group's CLOCK_MONOTONIC stamps to the wall-clock nanoseconds
-/// MCAP log times and Foxglove timestamps are read as (unix epoch), by one
-/// offset measured when the recording starts. The offset is written into
-/// the recording ([`crate::recording::CLOCK_METADATA_NAME`]) so the original
-/// stamps can be recovered; replay may pass the recorded offset to write
-/// the same log times again.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct StampClock {
-    /// unix-epoch ns − CLOCK_MONOTONIC ns.
-    pub unix_minus_monotonic_ns: i64,
+pub use tilt3d_common::clock::StampClock;
+
+/// A Foxglove timestamp of a monotonic stamp, by `clock`.
+pub trait FoxgloveTime {
+    fn timestamp(&self, stamp_ns: u64) -> Timestamp;
 }
 
-impl StampClock {
-    /// The offset between the wall clock and CLOCK_MONOTONIC now.
-    pub fn measure() -> Self {
-        let mono = tilt3d_common::clock::monotonic_ns() as i64;
-        let unix = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_nanos() as i64)
-            .unwrap_or(0);
-        Self { unix_minus_monotonic_ns: unix - mono }
-    }
-
-    /// Stamps used as they are (log time = monotonic stamp).
-    pub const IDENTITY: Self = Self { unix_minus_monotonic_ns: 0 };
-
-    /// Log time (unix ns) of a monotonic stamp; saturates instead of wrapping.
-    pub fn unix_ns(&self, stamp_ns: u64) -> u64 {
-        let t = i128::from(stamp_ns) + i128::from(self.unix_minus_monotonic_ns);
-        t.clamp(0, i128::from(u64::MAX)) as u64
-    }
-
-    /// A Foxglove timestamp of a monotonic stamp.
-    pub fn timestamp(&self, stamp_ns: u64) -> Timestamp {
+impl FoxgloveTime for StampClock {
+    fn timestamp(&self, stamp_ns: u64) -> Timestamp {
         let t = self.unix_ns(stamp_ns);
         let sec = (t / 1_000_000_000).min(u64::from(u32::MAX)) as u32;
         Timestamp::new(sec, (t % 1_000_000_000) as u32)

@@ -1,0 +1,260 @@
+//! The ROS 2 node's Zenoh side: its liveliness tokens and one sink per topic.
+//! A sink turns one of the group's samples into a message and puts it;
+//! [`crate::run`]'s outlets decide when (rate limits, latest value).
+
+use std::cell::Cell;
+use std::rc::Rc;
+
+use tilt3d_common::clock::StampClock;
+use tilt3d_config::{MountConfig, RobotConfig, Ros2Config, Ros2Frames};
+use tilt3d_ros2::cost::Traversability;
+use tilt3d_ros2::graph::{self, NodeIdentity, Qos, RosType};
+use tilt3d_ros2::layers::{elevation_value, tile_geometry, transforms, transpose_into};
+use tilt3d_ros2::msgs::{self, ros_time};
+use tilt3d_shared_types::{FlatnessVerdict, GridTile, PoseStamped, ScanPacket, TILE_CELLS, TurntableState};
+use zenoh::Wait as _;
+use zenoh::bytes::ZBytes;
+use zenoh::liveliness::LivelinessToken;
+use zenoh::qos::{CongestionControl, Priority};
+
+use crate::run::{BridgeError, Sent, Sink};
+
+/// The node: its identity on the graph and the tokens that keep it there.
+pub struct Ros2Node {
+    pub identity: NodeIdentity,
+    tokens: Vec<LivelinessToken>,
+    next_entity_id: u32,
+    clock: StampClock,
+}
+
+/// One publisher of the node.
+pub struct Ros2Topic {
+    pub fqn: String,
+    publisher: zenoh::pubsub::Publisher<'static>,
+    gid: [u8; 16],
+    sequence: i64,
+    clock: StampClock,
+    /// The message being sent, reused (grows to the largest once).
+    buf: Vec<u8>,
+}
+
+fn declare_err(what: &'static str, key: &str, e: impl std::fmt::Display) -> BridgeError {
+    BridgeError::Declare { what, key: key.to_string(), detail: e.to_string() }
+}
+
+impl Ros2Node {
+    /// Declares the node's token on `session`.
+    pub fn declare(session: &zenoh::Session, cfg: &Ros2Config) -> Result<Self, BridgeError> {
+        let identity = NodeIdentity {
+            domain: cfg.domain_id,
+            zid: session.zid().to_string(),
+            node_id: 0,
+            namespace: cfg.namespace.clone(),
+            name: cfg.node_name.clone(),
+        };
+        let key = identity.node_token();
+        let token =
+            session.liveliness().declare_token(key.clone()).wait().map_err(|e| declare_err("token", &key, e))?;
+        tracing::info!(node = %key, "ROS 2 node declared");
+        Ok(Self { identity, tokens: vec![token], next_entity_id: 1, clock: StampClock::measure() })
+    }
+
+    /// A publisher of `ty` on `topic` (`~/x`, `/x` or `x`), with its token.
+    pub fn topic(
+        &mut self,
+        session: &zenoh::Session,
+        topic: &str,
+        ty: &RosType,
+        qos: Qos,
+        priority: Priority,
+    ) -> Result<Ros2Topic, BridgeError> {
+        let id = &self.identity;
+        let fqn = graph::fully_qualified(&id.namespace, &id.name, topic);
+        let key = graph::data_key(id.domain, &fqn, ty);
+        let publisher = session
+            .declare_publisher(key.clone())
+            // Never block the loop on a slow peer, whatever the QoS says: the
+            // latest value replaces what could not go out.
+            .congestion_control(CongestionControl::Drop)
+            .priority(priority)
+            .wait()
+            .map_err(|e| declare_err("publisher", &key, e))?;
+        let token_key = id.publisher_token(self.next_entity_id, &fqn, ty, qos);
+        self.next_entity_id += 1;
+        let token = session
+            .liveliness()
+            .declare_token(token_key.clone())
+            .wait()
+            .map_err(|e| declare_err("token", &token_key, e))?;
+        self.tokens.push(token);
+        tracing::info!(topic = %fqn, key, "ROS 2 publisher");
+        Ok(Ros2Topic { fqn, publisher, gid: graph::gid(&token_key), sequence: 0, clock: self.clock, buf: Vec::new() })
+    }
+
+    pub fn clock(&self) -> StampClock {
+        self.clock
+    }
+}
+
+impl Ros2Topic {
+    /// Puts the message in `buf` with the attachment of sample `sequence`.
+    fn put(&mut self) -> Sent {
+        self.sequence += 1;
+        let stamp = self.clock.unix_ns(tilt3d_common::clock::monotonic_ns()) as i64;
+        let att = graph::attachment(self.sequence, stamp, &self.gid);
+        match self.publisher.put(ZBytes::from(&self.buf[..])).attachment(ZBytes::from(&att[..])).wait() {
+            Ok(()) => Sent::Bytes(self.buf.len()),
+            Err(e) => {
+                tracing::debug!(topic = %self.fqn, error = %e, "put failed");
+                Sent::LinkDown
+            }
+        }
+    }
+}
+
+/// `~/costmap`: the local map as nav2 reads a costmap layer.
+pub struct CostmapSink {
+    pub topic: Ros2Topic,
+    traversability: Traversability,
+    costs: Vec<i8>,
+    frame: String,
+    cell_m: f64,
+}
+
+impl CostmapSink {
+    pub fn new(topic: Ros2Topic, cfg: &RobotConfig) -> Self {
+        Self {
+            topic,
+            traversability: Traversability::new(
+                &cfg.bridge.ros2.traversability,
+                cfg.grid.cell_m,
+                cfg.grid.height_step_m,
+            ),
+            costs: vec![0; TILE_CELLS * TILE_CELLS],
+            frame: cfg.bridge.ros2.frames.map.clone(),
+            cell_m: cfg.grid.cell_m,
+        }
+    }
+}
+
+impl Sink<GridTile> for CostmapSink {
+    fn send(&mut self, tile: &GridTile) -> Sent {
+        self.traversability.costmap(tile, &mut self.costs);
+        let costs = &self.costs;
+        let stamp = ros_time(&self.topic.clock, tile.stamp_ns);
+        msgs::occupancy_grid(&mut self.topic.buf, stamp, &self.frame, &tile_geometry(tile, self.cell_m), |d| {
+            transpose_into(d, |i| costs[i])
+        });
+        self.topic.put()
+    }
+}
+
+/// `~/elevation`: heights as an `OccupancyGrid` (`tilt3d_ros2::layers::elevation_value`) (there is no standard ROS 2
+/// elevation message that `rosbags` and nav2 both know; grid_map's needs
+/// its package on every reader): value = 50 + height in 2 cm steps (Eq. 8),
+/// clamped to 0..=100, so 0 is ≤ −1.00 m, 50 the ground plane, 100 ≥ +1.00 m;
+/// −1 unknown.
+pub struct ElevationSink {
+    pub topic: Ros2Topic,
+    frame: String,
+    cell_m: f64,
+}
+
+impl ElevationSink {
+    pub fn new(topic: Ros2Topic, cfg: &RobotConfig) -> Self {
+        Self { topic, frame: cfg.bridge.ros2.frames.map.clone(), cell_m: cfg.grid.cell_m }
+    }
+}
+
+impl Sink<GridTile> for ElevationSink {
+    fn send(&mut self, tile: &GridTile) -> Sent {
+        let stamp = ros_time(&self.topic.clock, tile.stamp_ns);
+        msgs::occupancy_grid(&mut self.topic.buf, stamp, &self.frame, &tile_geometry(tile, self.cell_m), |d| {
+            transpose_into(d, |i| elevation_value(tile.elevation_steps[i]))
+        });
+        self.topic.put()
+    }
+}
+
+/// `~/front_strip`: the verdict navigation reads.
+pub struct FrontStripSink {
+    pub topic: Ros2Topic,
+    frame: String,
+}
+
+impl FrontStripSink {
+    pub fn new(topic: Ros2Topic, frames: &Ros2Frames) -> Self {
+        Self { topic, frame: frames.map.clone() }
+    }
+}
+
+impl Sink<FlatnessVerdict> for FrontStripSink {
+    fn send(&mut self, v: &FlatnessVerdict) -> Sent {
+        let clock = self.topic.clock;
+        msgs::front_strip(&mut self.topic.buf, v, &clock, &self.frame);
+        self.topic.put()
+    }
+}
+
+/// `~/scan`: each scan as a `LaserScan` in the laser frame.
+pub struct LaserScanSink {
+    pub topic: Ros2Topic,
+    frame: String,
+}
+
+impl LaserScanSink {
+    pub fn new(topic: Ros2Topic, frames: &Ros2Frames) -> Self {
+        Self { topic, frame: frames.laser.clone() }
+    }
+}
+
+impl Sink<ScanPacket> for LaserScanSink {
+    fn send(&mut self, s: &ScanPacket) -> Sent {
+        let clock = self.topic.clock;
+        match msgs::laser_scan(&mut self.topic.buf, s, &clock, &self.frame) {
+            Some(()) => self.topic.put(),
+            None => Sent::Refused,
+        }
+    }
+}
+
+/// The newest turntable state, shared by the turntable lane and the TF sink.
+pub type TableCell = Rc<Cell<Option<TurntableState>>>;
+
+/// Keeps the newest turntable state for the TF sink (sends nothing).
+pub struct TableTap(pub TableCell);
+
+impl Sink<TurntableState> for TableTap {
+    fn send(&mut self, s: &TurntableState) -> Sent {
+        self.0.set(Some(*s));
+        Sent::Bytes(0)
+    }
+}
+
+/// The frames of Eq. 1–6 as transforms: odom → base_link (Eq. 6–7, the
+/// pose), base_link → turntable (Eq. 2 up to the pan and pitch axes:
+/// Trans(0, 0, d₀)·Rot(z, γ_h)·Rot(y, −γ_p)), turntable → laser (the
+/// rest of Eq. 2: Trans(d₂, 0, d₁)). With `map_to_odom`, map → odom too.
+pub struct TfSink {
+    pub topic: Ros2Topic,
+    frames: Ros2Frames,
+    mount: MountConfig,
+    table: TableCell,
+}
+
+impl TfSink {
+    pub fn new(topic: Ros2Topic, frames: &Ros2Frames, mount: &MountConfig, table: TableCell) -> Self {
+        Self { topic, frames: frames.clone(), mount: *mount, table }
+    }
+}
+
+impl Sink<PoseStamped> for TfSink {
+    fn send(&mut self, p: &PoseStamped) -> Sent {
+        let table = self.table.get();
+        let Some((tfs, n)) = transforms(&self.frames, &self.mount, self.topic.clock, p, table.as_ref()) else {
+            return Sent::Refused;
+        };
+        msgs::tf_message(&mut self.topic.buf, &tfs[..n]);
+        self.topic.put()
+    }
+}
