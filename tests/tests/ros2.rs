@@ -47,7 +47,7 @@ fn ros2_tools_find_the_node_and_read_the_map_the_robot_exports() {
         dir.path(),
         10.0,
         &format!(
-            "[viz]\nenabled = false\n[bridge]\nenabled = true\n[extra_args]\n\
+            "[viz]\nenabled = true\nrecord = true\nserver = false\n[bridge]\nenabled = true\n[extra_args]\n\
              bridge = [\"--robot-id\", \"sim-a\", \"--listen\", \"{endpoint}\", \"--ros2\"]\n"
         ),
     );
@@ -254,6 +254,44 @@ fn ros2_tools_find_the_node_and_read_the_map_the_robot_exports() {
     // The heartbeat's count is from its last 500 ms tick; the last sequence
     // numbers include the half second after it and the final flush.
     assert!(last_seqs >= published && last_seqs <= published + 60, "client {last_seqs}, bridge {published}");
+    // The run's recording as a rosbag2 bag: rosbags reads every message of
+    // every topic, one message per recorded sample, and the bag's last
+    // costmap is the one the live subscriber got last.
+    let recording = run_dir.join("run.mcap");
+    let rec = tilt3d_replay::mcap::read_recording(&recording).expect("the run's recording");
+    let bag = dir.path().join("bag");
+    let st =
+        Command::new(bin("tilt3d-replay")).arg(&recording).arg("--rosbag2").arg(&bag).arg("--quiet").status().unwrap();
+    assert!(st.success(), "tilt3d-replay --rosbag2 failed");
+    let report = dir.path().join("bag.json");
+    let st = Command::new("python3")
+        .arg(workspace_root().join("tests/zenoh/rosbag_check.py"))
+        .arg(&bag)
+        .arg(&report)
+        .status()
+        .unwrap();
+    assert!(st.success(), "rosbags could not read the bag");
+    let b: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(b["error_count"], 0, "{}", b["errors"]);
+    assert_eq!(b["stamps_near_log_times"], true);
+    for (t, n) in [
+        ("/tilt3d/costmap", rec.tiles.len()),
+        ("/tilt3d/elevation", rec.tiles.len()),
+        ("/tilt3d/front_strip", rec.verdicts.len()),
+        ("/tilt3d/scan", rec.scans.len()),
+        ("/tf", rec.poses.len()),
+    ] {
+        assert!(n > 0, "{t}: nothing recorded");
+        assert_eq!(b["counts"][t].as_u64(), Some(n as u64), "{t}: {}", b["counts"]);
+    }
+    for conn in b["connections"].as_array().unwrap() {
+        let ty = [graph::OCCUPANCY_GRID, graph::LASER_SCAN, graph::TF_MESSAGE, graph::FRONT_STRIP]
+            .into_iter()
+            .find(|t| t.name == conn["type"])
+            .unwrap_or_else(|| panic!("unexpected type {conn}"));
+        assert_eq!(conn["digest"], ty.hash, "{conn}");
+    }
+    assert_eq!(b["last_costmap"]["data"], cm["data"], "the bag's last costmap is the live one");
     let lat = &c["costmap_latency_ms"];
     assert!(lat["p99"].as_f64().unwrap() < 250.0, "costmap latency {lat}");
     eprintln!("costmap latency tile → Python: {lat}; bytes {:?}", c["topics"]);

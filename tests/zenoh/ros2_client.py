@@ -142,7 +142,7 @@ def main():
 
     # zenoh-ros2-sdk: hashes from .msg files, and a subscriber of its own.
     msgs_dir = tempfile.mkdtemp(prefix="tilt3d-ros2-msgs-")
-    shutil.copytree(os.path.join(HERE, "ros2_msgs"), msgs_dir, dirs_exist_ok=True)
+    shutil.copytree(os.path.join(ROOT, "processes/ros2/msg"), msgs_dir, dirs_exist_ok=True)
     shutil.copytree(os.path.join(ROOT, "deploy/ros2/tilt3d_msgs"), os.path.join(msgs_dir, "tilt3d_msgs"),
                     dirs_exist_ok=True)
     import zenoh_ros2_sdk as sdk

@@ -335,12 +335,7 @@ fn ros2_outlets(
         let t = node.topic(session, "/tf", &graph::TF_MESSAGE, Qos::reliable(100), Priority::Data)?;
         let table = crate::ros2::node::TableCell::default();
         out.table_tap = Outlet::new(ROS2_TABLE_TAP, 0.0, Limiting::Every, Box::new(TableTap(table.clone())));
-        out.tf = Outlet::new(
-            ROS2_TF,
-            r.rates.tf_hz,
-            Limiting::Latest,
-            Box::new(TfSink::new(t, &r.frames, &cfg.mount, table)),
-        );
+        out.tf = Outlet::new(ROS2_TF, r.rates.tf_hz, Limiting::Latest, Box::new(TfSink::new(t, cfg, table)));
     }
     if on(r.rates.scan_hz) {
         let t = node.topic(session, "~/scan", &graph::LASER_SCAN, Qos::sensor(5), Priority::Background)?;

@@ -36,6 +36,7 @@ use tilt3d_shared_types::{PoseStamped, ScanPacket, TurntableState};
 pub mod carmen;
 pub mod mcap;
 pub mod ply;
+pub mod rosbag;
 pub mod tdtk;
 
 /// Why a replay failed. Every variant names the file (and line) at fault.

@@ -44,6 +44,12 @@ struct Args {
     /// Do not write replay.mcap (recordings only).
     #[arg(long)]
     no_mcap: bool,
+    /// Instead of replaying, write the recording as a rosbag2 bag into DIR
+    /// (metadata.yaml + one MCAP file: ros2msg schemas, CDR messages, the
+    /// ROS 2 topics of docs/ros2.md) for `ros2 bag play DIR`. DIR is
+    /// replaced whole, atomically.
+    #[arg(long, value_name = "DIR")]
+    rosbag2: Option<PathBuf>,
     /// A 3DTK nodding-LMS scan: PATH/scanNNN (reads scanNNN_ranges_cm.txt and
     /// the last line of scanNNN.frames, else scanNNN.pose). The mount is set
     /// to the scanner on the tilt axis (d0 = d1 = d2 = 0).
@@ -113,6 +119,24 @@ fn run() -> anyhow::Result<()> {
     };
     let started = std::time::Instant::now();
     let recording = args.recording.as_ref().or(args.mcap.as_ref());
+    if let Some(dir) = &args.rosbag2 {
+        let file = recording.context("--rosbag2 converts a recording: give FILE.mcap")?;
+        let rec = tilt3d_replay::mcap::read_recording(file)?;
+        let cfg = match (&args.config, &rec.config_toml) {
+            (Some(_), _) => cfg.clone(),
+            (None, Some(text)) => {
+                RobotConfig::from_toml_str(text, &format!("{} (its robot configuration)", file.display()))?
+            }
+            (None, None) => anyhow::bail!("{} has no robot configuration: pass --config", file.display()),
+        };
+        let report = tilt3d_replay::rosbag::recording_to_rosbag2(&rec, &cfg, dir)
+            .with_context(|| format!("converting {} into {}", file.display(), dir.display()))?;
+        for (topic, n) in &report.topics {
+            tracing::info!(topic, messages = n, "rosbag2");
+        }
+        tracing::info!(bag = %dir.display(), refused = report.refused, wall_s = started.elapsed().as_secs_f64(), "rosbag2 bag written");
+        return Ok(());
+    }
     let out = match (&args.out, recording) {
         (Some(o), _) => o.clone(),
         (None, Some(r)) => r.with_extension("replay"),

@@ -2,14 +2,14 @@
 //! `OccupancyGrid` cells, the elevation layer's scaling, and the TF chain of
 //! Eq. 1–6 (docs/ros2.md).
 
-use tilt3d_config::{MountConfig, Ros2Frames};
+use tilt3d_config::{MountConfig, RobotConfig, Ros2Frames};
 use tilt3d_mapper::frames::{RigidTransform, WorldPose, robot_to_world, scanner_to_robot};
 use tilt3d_shared_types::{ELEVATION_UNKNOWN, GridTile, PoseStamped, TILE_CELLS, TurntableState};
 
-use crate::cost::UNKNOWN;
+use crate::cost::{Traversability, UNKNOWN};
 use tilt3d_common::clock::StampClock;
 
-use crate::msgs::{GridGeometry, Transform, ros_time};
+use crate::msgs::{self, GridGeometry, Transform, ros_time};
 
 /// The tile's cells as `OccupancyGrid` cells: the tile stores cell (a, b)
 /// (a along x) at `a · 100 + b`; the grid wants row y, column x.
@@ -91,6 +91,80 @@ pub fn transforms<'a>(
         n += 2;
     }
     Some((out, n))
+}
+
+/// `~/costmap` of tiles: the traversability buffers, allocated once.
+pub struct CostmapEncoder {
+    traversability: Traversability,
+    costs: Vec<i8>,
+    frame: String,
+    cell_m: f64,
+}
+
+impl CostmapEncoder {
+    pub fn new(cfg: &RobotConfig) -> Self {
+        let g = &cfg.grid;
+        Self {
+            traversability: Traversability::new(&cfg.bridge.ros2.traversability, g.cell_m, g.height_step_m),
+            costs: vec![0; TILE_CELLS * TILE_CELLS],
+            frame: cfg.bridge.ros2.frames.map.clone(),
+            cell_m: g.cell_m,
+        }
+    }
+
+    /// The costmap of `tile` as an `OccupancyGrid` into `buf`.
+    pub fn encode(&mut self, buf: &mut Vec<u8>, tile: &GridTile, clock: &StampClock) {
+        self.traversability.costmap(tile, &mut self.costs);
+        let costs = &self.costs;
+        let geometry = tile_geometry(tile, self.cell_m);
+        msgs::occupancy_grid(buf, ros_time(clock, tile.stamp_ns), &self.frame, &geometry, |d| {
+            transpose_into(d, |i| costs[i])
+        });
+    }
+}
+
+/// `~/elevation` of tiles ([`elevation_value`]).
+pub struct ElevationEncoder {
+    frame: String,
+    cell_m: f64,
+}
+
+impl ElevationEncoder {
+    pub fn new(cfg: &RobotConfig) -> Self {
+        Self { frame: cfg.bridge.ros2.frames.map.clone(), cell_m: cfg.grid.cell_m }
+    }
+
+    pub fn encode(&self, buf: &mut Vec<u8>, tile: &GridTile, clock: &StampClock) {
+        let geometry = tile_geometry(tile, self.cell_m);
+        msgs::occupancy_grid(buf, ros_time(clock, tile.stamp_ns), &self.frame, &geometry, |d| {
+            transpose_into(d, |i| elevation_value(tile.elevation_steps[i]))
+        });
+    }
+}
+
+/// `/tf` of poses, with the newest turntable state ([`transforms`]).
+pub struct TfEncoder {
+    frames: Ros2Frames,
+    mount: MountConfig,
+}
+
+impl TfEncoder {
+    pub fn new(cfg: &RobotConfig) -> Self {
+        Self { frames: cfg.bridge.ros2.frames.clone(), mount: cfg.mount }
+    }
+
+    /// `None` for a pose Eq. 6–7 cannot use (nothing written).
+    pub fn encode(
+        &self,
+        buf: &mut Vec<u8>,
+        pose: &PoseStamped,
+        table: Option<&TurntableState>,
+        clock: &StampClock,
+    ) -> Option<()> {
+        let (tfs, n) = transforms(&self.frames, &self.mount, *clock, pose, table)?;
+        msgs::tf_message(buf, &tfs[..n]);
+        Some(())
+    }
 }
 
 #[cfg(test)]

@@ -5,8 +5,10 @@
 //! - [`cdr`]: the encoding; [`msgs`]: the messages from the group's wire types;
 //! - [`graph`]: rmw_zenoh's keys, tokens, QoS strings, type hashes, attachment;
 //! - [`cost`]: traversability, the graded cost of the costmap;
-//! - [`layers`]: the tile as grid cells, the elevation scaling, the TF chain.
+//! - [`layers`]: the tile as grid cells, the elevation scaling, the TF chain;
+//! - [`bag`]: rosbag2 bags of those messages (MCAP, `ros2` profile).
 
+pub mod bag;
 pub mod cdr;
 pub mod cost;
 pub mod graph;

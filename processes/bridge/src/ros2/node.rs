@@ -6,12 +6,11 @@ use std::cell::Cell;
 use std::rc::Rc;
 
 use tilt3d_common::clock::StampClock;
-use tilt3d_config::{MountConfig, RobotConfig, Ros2Config, Ros2Frames};
-use tilt3d_ros2::cost::Traversability;
+use tilt3d_config::{RobotConfig, Ros2Config, Ros2Frames};
 use tilt3d_ros2::graph::{self, NodeIdentity, Qos, RosType};
-use tilt3d_ros2::layers::{elevation_value, tile_geometry, transforms, transpose_into};
-use tilt3d_ros2::msgs::{self, ros_time};
-use tilt3d_shared_types::{FlatnessVerdict, GridTile, PoseStamped, ScanPacket, TILE_CELLS, TurntableState};
+use tilt3d_ros2::layers::{CostmapEncoder, ElevationEncoder, TfEncoder};
+use tilt3d_ros2::msgs;
+use tilt3d_shared_types::{FlatnessVerdict, GridTile, PoseStamped, ScanPacket, TurntableState};
 use zenoh::Wait as _;
 use zenoh::bytes::ZBytes;
 use zenoh::liveliness::LivelinessToken;
@@ -115,63 +114,37 @@ impl Ros2Topic {
 /// `~/costmap`: the local map as nav2 reads a costmap layer.
 pub struct CostmapSink {
     pub topic: Ros2Topic,
-    traversability: Traversability,
-    costs: Vec<i8>,
-    frame: String,
-    cell_m: f64,
+    encoder: CostmapEncoder,
 }
 
 impl CostmapSink {
     pub fn new(topic: Ros2Topic, cfg: &RobotConfig) -> Self {
-        Self {
-            topic,
-            traversability: Traversability::new(
-                &cfg.bridge.ros2.traversability,
-                cfg.grid.cell_m,
-                cfg.grid.height_step_m,
-            ),
-            costs: vec![0; TILE_CELLS * TILE_CELLS],
-            frame: cfg.bridge.ros2.frames.map.clone(),
-            cell_m: cfg.grid.cell_m,
-        }
+        Self { topic, encoder: CostmapEncoder::new(cfg) }
     }
 }
 
 impl Sink<GridTile> for CostmapSink {
     fn send(&mut self, tile: &GridTile) -> Sent {
-        self.traversability.costmap(tile, &mut self.costs);
-        let costs = &self.costs;
-        let stamp = ros_time(&self.topic.clock, tile.stamp_ns);
-        msgs::occupancy_grid(&mut self.topic.buf, stamp, &self.frame, &tile_geometry(tile, self.cell_m), |d| {
-            transpose_into(d, |i| costs[i])
-        });
+        self.encoder.encode(&mut self.topic.buf, tile, &self.topic.clock);
         self.topic.put()
     }
 }
 
-/// `~/elevation`: heights as an `OccupancyGrid` (`tilt3d_ros2::layers::elevation_value`) (there is no standard ROS 2
-/// elevation message that `rosbags` and nav2 both know; grid_map's needs
-/// its package on every reader): value = 50 + height in 2 cm steps (Eq. 8),
-/// clamped to 0..=100, so 0 is ≤ −1.00 m, 50 the ground plane, 100 ≥ +1.00 m;
-/// −1 unknown.
+/// `~/elevation`: heights as an `OccupancyGrid` (docs/ros2.md).
 pub struct ElevationSink {
     pub topic: Ros2Topic,
-    frame: String,
-    cell_m: f64,
+    encoder: ElevationEncoder,
 }
 
 impl ElevationSink {
     pub fn new(topic: Ros2Topic, cfg: &RobotConfig) -> Self {
-        Self { topic, frame: cfg.bridge.ros2.frames.map.clone(), cell_m: cfg.grid.cell_m }
+        Self { topic, encoder: ElevationEncoder::new(cfg) }
     }
 }
 
 impl Sink<GridTile> for ElevationSink {
     fn send(&mut self, tile: &GridTile) -> Sent {
-        let stamp = ros_time(&self.topic.clock, tile.stamp_ns);
-        msgs::occupancy_grid(&mut self.topic.buf, stamp, &self.frame, &tile_geometry(tile, self.cell_m), |d| {
-            transpose_into(d, |i| elevation_value(tile.elevation_steps[i]))
-        });
+        self.encoder.encode(&mut self.topic.buf, tile, &self.topic.clock);
         self.topic.put()
     }
 }
@@ -190,8 +163,7 @@ impl FrontStripSink {
 
 impl Sink<FlatnessVerdict> for FrontStripSink {
     fn send(&mut self, v: &FlatnessVerdict) -> Sent {
-        let clock = self.topic.clock;
-        msgs::front_strip(&mut self.topic.buf, v, &clock, &self.frame);
+        msgs::front_strip(&mut self.topic.buf, v, &self.topic.clock, &self.frame);
         self.topic.put()
     }
 }
@@ -210,8 +182,7 @@ impl LaserScanSink {
 
 impl Sink<ScanPacket> for LaserScanSink {
     fn send(&mut self, s: &ScanPacket) -> Sent {
-        let clock = self.topic.clock;
-        match msgs::laser_scan(&mut self.topic.buf, s, &clock, &self.frame) {
+        match msgs::laser_scan(&mut self.topic.buf, s, &self.topic.clock, &self.frame) {
             Some(()) => self.topic.put(),
             None => Sent::Refused,
         }
@@ -231,30 +202,25 @@ impl Sink<TurntableState> for TableTap {
     }
 }
 
-/// The frames of Eq. 1–6 as transforms: odom → base_link (Eq. 6–7, the
-/// pose), base_link → turntable (Eq. 2 up to the pan and pitch axes:
-/// Trans(0, 0, d₀)·Rot(z, γ_h)·Rot(y, −γ_p)), turntable → laser (the
-/// rest of Eq. 2: Trans(d₂, 0, d₁)). With `map_to_odom`, map → odom too.
+/// `/tf`: the frames of Eq. 1–6 at each pose (docs/ros2.md).
 pub struct TfSink {
     pub topic: Ros2Topic,
-    frames: Ros2Frames,
-    mount: MountConfig,
+    encoder: TfEncoder,
     table: TableCell,
 }
 
 impl TfSink {
-    pub fn new(topic: Ros2Topic, frames: &Ros2Frames, mount: &MountConfig, table: TableCell) -> Self {
-        Self { topic, frames: frames.clone(), mount: *mount, table }
+    pub fn new(topic: Ros2Topic, cfg: &RobotConfig, table: TableCell) -> Self {
+        Self { topic, encoder: TfEncoder::new(cfg), table }
     }
 }
 
 impl Sink<PoseStamped> for TfSink {
     fn send(&mut self, p: &PoseStamped) -> Sent {
         let table = self.table.get();
-        let Some((tfs, n)) = transforms(&self.frames, &self.mount, self.topic.clock, p, table.as_ref()) else {
-            return Sent::Refused;
-        };
-        msgs::tf_message(&mut self.topic.buf, &tfs[..n]);
-        self.topic.put()
+        match self.encoder.encode(&mut self.topic.buf, p, table.as_ref(), &self.topic.clock) {
+            Some(()) => self.topic.put(),
+            None => Sent::Refused,
+        }
     }
 }
