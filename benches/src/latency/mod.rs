@@ -146,6 +146,13 @@ pub struct LatencyArgs {
     /// nobody; the report adds its bytes per second and the tile latency.
     #[arg(long, value_enum, default_value_t = BridgeMode::Off)]
     pub bridge: BridgeMode,
+    /// With --bridge: the bridge also publishes the ROS 2 node
+    /// (docs/ros2.md). With `peer-up`, a ROS 2 subscriber of every topic
+    /// (tests/zenoh/ros2_client.py: eclipse-zenoh, rosbags) reads them
+    /// through the fleet server's router, so the traffic flows; the report
+    /// adds its costmap latency (tile stamp → received) and bytes per topic.
+    #[arg(long)]
+    pub ros2: bool,
 }
 
 /// CPUs a `cpu_set_t` can name.
@@ -236,6 +243,13 @@ pub struct BridgeFigures {
     pub bytes_per_s: Option<f64>,
     /// `peer-up`: mapper publish → merged by the fleet, µs: p50, p99, max, count.
     pub fleet_tile_latency_us: Option<[u64; 4]>,
+    /// `--ros2`: whether the ROS 2 node ran.
+    pub ros2: bool,
+    /// `--ros2 --bridge peer-up`: the ROS 2 subscriber's costmap latency,
+    /// ms: p50, p99, count.
+    pub ros2_costmap_latency_ms: Option<[f64; 3]>,
+    /// `--ros2 --bridge peer-up`: bytes per second the subscriber received, by topic.
+    pub ros2_bytes_per_s: Option<serde_json::Map<String, serde_json::Value>>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -422,6 +436,16 @@ pub fn format_table(r: &LatencyReport) -> String {
         );
         if let Some([p50, p99, max, n]) = b.fleet_tile_latency_us {
             let _ = write!(s, "; tile mapper → fleet p50 {p50} µs, p99 {p99} µs, max {max} µs ({n} tiles)");
+        }
+        if b.ros2 {
+            let _ = write!(s, "; ROS 2 node on, {} published", c("ros2_published"));
+        }
+        if let Some([p50, p99, n]) = b.ros2_costmap_latency_ms {
+            let _ = write!(s, "; costmap tile → ROS 2 subscriber p50 {p50:.2} ms, p99 {p99:.2} ms ({n} costmaps)");
+        }
+        if let Some(by) = &b.ros2_bytes_per_s {
+            let total: f64 = by.values().filter_map(|v| v.as_f64()).sum();
+            let _ = write!(s, ", {:.1} kB/s received", total / 1000.0);
         }
         let _ = writeln!(s);
     }
@@ -678,7 +702,14 @@ pub fn run(args: &LatencyArgs) -> Result<LatencyReport> {
         BridgeMode::PeerUp => Some(start_fleet(&dir, &endpoint, port)?),
         BridgeMode::Off | BridgeMode::PeerGone => None,
     };
-    let bridge = (args.bridge != BridgeMode::Off).then_some(("bench", endpoint.as_str()));
+    if args.ros2 && args.bridge == BridgeMode::Off {
+        bail!("--ros2 runs the ROS 2 node in the bridge: give --bridge peer-up or peer-gone");
+    }
+    let mut ros2_client = match (args.ros2, args.bridge) {
+        (true, BridgeMode::PeerUp) => Some(start_ros2_client(&dir, &endpoint)?),
+        _ => None,
+    };
+    let bridge = (args.bridge != BridgeMode::Off).then_some(("bench", endpoint.as_str(), args.ros2));
     let launch = dir.join("launch.toml");
     std::fs::write(&launch, world::launch_toml(&scenario, &robot_path, &out, bridge))?;
     let plan = LaunchPlan::load(&launch, None, None)?;
@@ -718,6 +749,14 @@ pub fn run(args: &LatencyArgs) -> Result<LatencyReport> {
     if let Some(h) = hog {
         h.stop();
     }
+    let ros2_client = ros2_client.as_mut().and_then(|c| {
+        if !system::stop_child(c, libc::SIGTERM, Duration::from_secs(30)) {
+            warnings.push("the ROS 2 subscriber did not stop within 30 s of SIGTERM and was killed".into());
+        }
+        std::fs::read_to_string(dir.join("ros2_client.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+    });
     let fleet_robots = fleet.as_mut().and_then(|f| {
         if !system::stop_child(f, libc::SIGTERM, Duration::from_secs(20)) {
             warnings.push("tilt3d-fleet did not stop within 20 s of SIGTERM and was killed".into());
@@ -755,7 +794,29 @@ pub fn run(args: &LatencyArgs) -> Result<LatencyReport> {
         let fleet_tile_latency_us = fleet_robots
             .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
             .and_then(|j| serde_json::from_value::<[u64; 4]>(j["robots"][0]["tile_latency_us"].clone()).ok());
-        BridgeFigures { mode: args.bridge, endpoint: endpoint.clone(), counters, bytes_per_s, fleet_tile_latency_us }
+        let ros2_costmap_latency_ms = ros2_client.as_ref().and_then(|j| {
+            let l = &j["costmap_latency_ms"];
+            Some([l["p50"].as_f64()?, l["p99"].as_f64()?, l["n"].as_f64()?])
+        });
+        let ros2_bytes_per_s = ros2_client.as_ref().and_then(|j| j["topics"].as_object()).map(|topics| {
+            topics
+                .iter()
+                .filter_map(|(name, t)| {
+                    let (bytes, span) = (t["bytes"].as_f64()?, t["span_s"].as_f64()?);
+                    (span > 0.0).then(|| (name.clone(), serde_json::json!(bytes / span)))
+                })
+                .collect()
+        });
+        BridgeFigures {
+            mode: args.bridge,
+            endpoint: endpoint.clone(),
+            counters,
+            bytes_per_s,
+            fleet_tile_latency_us,
+            ros2: args.ros2,
+            ros2_costmap_latency_ms,
+            ros2_bytes_per_s,
+        }
     });
     Ok(LatencyReport {
         bench: "latency",
@@ -797,6 +858,23 @@ pub fn run(args: &LatencyArgs) -> Result<LatencyReport> {
         ended_early,
         warnings,
     })
+}
+
+/// The ROS 2 subscriber of every topic of the bridge's node, connected
+/// (client mode) to the fleet server's router at `endpoint`.
+fn start_ros2_client(dir: &Path, endpoint: &str) -> Result<Child> {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/zenoh/ros2_client.py");
+    let log = std::fs::File::create(dir.join("ros2_client.log"))?;
+    Command::new("python3")
+        .arg(&script)
+        .args(["--connect", endpoint, "--hostile-after", "1e9", "--out"])
+        .arg(dir.join("ros2_client.json"))
+        .env("ZENOH_ROS2_SDK_CACHE", dir.join("sdk-cache"))
+        .stdin(Stdio::null())
+        .stdout(log.try_clone()?)
+        .stderr(log)
+        .spawn()
+        .with_context(|| format!("starting {} (python3 with eclipse-zenoh, rosbags, pamoja-ros2, zenoh-ros2-sdk: tests/run-all.sh installs them)", script.display()))
 }
 
 /// `tilt3d-fleet --same-host` listening on `endpoint`, for the robot id
@@ -1117,6 +1195,7 @@ mod tests {
             pinning: Pinning::Units,
             sim_cpus: Vec::new(),
             bridge: BridgeMode::Off,
+            ros2: false,
         }
     }
 
@@ -1213,6 +1292,9 @@ mod tests {
                 ),
                 bytes_per_s: Some(160_500.0),
                 fleet_tile_latency_us: Some([900, 2500, 4000, 300]),
+                ros2: false,
+                ros2_costmap_latency_ms: None,
+                ros2_bytes_per_s: None,
             }),
             ended_early: None,
             warnings: vec!["w1".into()],

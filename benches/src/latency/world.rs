@@ -59,7 +59,8 @@ pub fn scenario_toml(name: &str, duration_s: f64, motion: Motion) -> String {
 /// bench knows the group's services before it starts.
 /// `bridge`: start `tilt3d-bridge` with the group as robot id `.0`,
 /// connecting to the Zenoh endpoint `.1`.
-pub fn launch_toml(scenario: &Path, robot_config: &Path, out_dir: &Path, bridge: Option<(&str, &str)>) -> String {
+/// `bridge`: robot id, the peer's endpoint, and whether the ROS 2 node runs.
+pub fn launch_toml(scenario: &Path, robot_config: &Path, out_dir: &Path, bridge: Option<(&str, &str, bool)>) -> String {
     let mut t = toml::Table::new();
     let p = |x: &Path| toml::Value::String(x.display().to_string());
     t.insert("scenario".into(), p(scenario));
@@ -72,13 +73,17 @@ pub fn launch_toml(scenario: &Path, robot_config: &Path, out_dir: &Path, bridge:
     let mut viz = toml::Table::new();
     viz.insert("enabled".into(), toml::Value::Boolean(false));
     t.insert("viz".into(), toml::Value::Table(viz));
-    if let Some((robot, endpoint)) = bridge {
+    if let Some((robot, endpoint, ros2)) = bridge {
         let mut b = toml::Table::new();
         b.insert("enabled".into(), toml::Value::Boolean(true));
         t.insert("bridge".into(), toml::Value::Table(b));
-        let args = ["--robot-id", robot, "--connect", endpoint].map(|a| toml::Value::String(a.into()));
+        let mut args: Vec<toml::Value> =
+            ["--robot-id", robot, "--connect", endpoint].map(|a| toml::Value::String(a.into())).into();
+        if ros2 {
+            args.push(toml::Value::String("--ros2".into()));
+        }
         let mut extra = toml::Table::new();
-        extra.insert("bridge".into(), toml::Value::Array(args.into()));
+        extra.insert("bridge".into(), toml::Value::Array(args));
         t.insert("extra_args".into(), toml::Value::Table(extra));
     }
     format!("# Written by tilt3d-bench latency.\n{}", toml::to_string(&t).unwrap_or_default())
@@ -216,7 +221,7 @@ mod tests {
         let launch = d.path().join("launch.toml");
         std::fs::write(
             &launch,
-            launch_toml(&scenario, &robot_path, &d.path().join("out"), Some(("bench", "tcp/127.0.0.1:7447"))),
+            launch_toml(&scenario, &robot_path, &d.path().join("out"), Some(("bench", "tcp/127.0.0.1:7447", true))),
         )
         .unwrap();
 
