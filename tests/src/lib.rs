@@ -5,6 +5,7 @@
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command};
 use std::sync::atomic::{AtomicU32, Ordering};
+use tilt3d_shared_types::{ELEVATION_UNKNOWN, GridTile, TILE_CELLS};
 
 use tilt3d_config::IpcConfig;
 
@@ -192,4 +193,25 @@ pub fn children_of(ppid: u32) -> Vec<(u32, String)> {
         }
     }
     out
+}
+
+/// The window of a map export whose cell (0, 0) is grid cell (m0, n0), as
+/// the mapper would have cut it into a [`GridTile`] (Eq. 8's height steps,
+/// −1 / unknown outside the export).
+pub fn tile_from_export(export: &tilt3d_mapper::MapExport, m0: i64, n0: i64, height_step_m: f64) -> Box<GridTile> {
+    use bytemuck::Zeroable;
+    let mut tile = Box::new(GridTile::zeroed());
+    for a in 0..TILE_CELLS {
+        for b in 0..TILE_CELLS {
+            let (m, n) = (m0 + a as i64, n0 + b as i64);
+            let (ea, eb) = (m - export.meta.m0, n - export.meta.n0);
+            let inside = ea >= 0 && eb >= 0 && (ea as usize) < export.rows && (eb as usize) < export.cols;
+            let i = a * TILE_CELLS + b;
+            tile.obstacle[i] = if inside { export.obstacle[ea as usize * export.cols + eb as usize] } else { -1 };
+            tile.elevation_steps[i] = export
+                .elevation_at(m, n)
+                .map_or(ELEVATION_UNKNOWN, |z| tilt3d_mapper::grid::height_steps(f64::from(z), height_step_m));
+        }
+    }
+    tile
 }

@@ -11,13 +11,12 @@ use std::net::TcpListener;
 use std::process::Command;
 use std::time::Duration;
 
-use bytemuck::Zeroable;
 use tilt3d_mapper::grid::height_steps;
 use tilt3d_mapper::read_map_export;
 use tilt3d_ros2::cost::{LETHAL, Traversability, UNKNOWN};
 use tilt3d_ros2::graph;
-use tilt3d_shared_types::{ELEVATION_UNKNOWN, GridTile, TILE_CELLS};
-use tilt3d_tests::{ChildGuard, bin, read_log, short_course_launch_plan, workspace_root};
+use tilt3d_shared_types::TILE_CELLS;
+use tilt3d_tests::{ChildGuard, bin, read_log, short_course_launch_plan, tile_from_export, workspace_root};
 
 fn free_port() -> u16 {
     TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
@@ -161,20 +160,7 @@ fn ros2_tools_find_the_node_and_read_the_map_the_robot_exports() {
     // The export's window as a tile, costed by the same rules: what the
     // costmap must say of each cell if the transport, the layout (row y,
     // column x) and the frame are right.
-    let mut tile = Box::new(GridTile::zeroed());
-    for a in 0..TILE_CELLS {
-        for b in 0..TILE_CELLS {
-            let (m, n) = (m0 + a as i64, n0 + b as i64);
-            let (ea, eb) = (m - export.meta.m0, n - export.meta.n0);
-            let inside = ea >= 0 && eb >= 0 && (ea as usize) < export.rows && (eb as usize) < export.cols;
-            let i = a * TILE_CELLS + b;
-            tile.obstacle[i] = if inside { export.obstacle[ea as usize * export.cols + eb as usize] } else { -1 };
-            tile.elevation_steps[i] = match export.elevation_at(m, n) {
-                Some(z) => height_steps(f64::from(z), robot.grid.height_step_m),
-                None => ELEVATION_UNKNOWN,
-            };
-        }
-    }
+    let tile = tile_from_export(&export, m0, n0, robot.grid.height_step_m);
     let mut expected = vec![0i8; TILE_CELLS * TILE_CELLS];
     Traversability::new(&robot.bridge.ros2.traversability, cell, robot.grid.height_step_m)
         .costmap(&tile, &mut expected);

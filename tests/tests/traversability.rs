@@ -8,13 +8,11 @@
 use std::path::Path;
 use std::process::Command;
 
-use bytemuck::Zeroable;
 use tilt3d_config::TraversabilityConfig;
-use tilt3d_mapper::grid::height_steps;
 use tilt3d_mapper::{MapExport, read_map_export};
 use tilt3d_ros2::cost::{LETHAL, Traversability, UNKNOWN};
-use tilt3d_shared_types::{ELEVATION_UNKNOWN, GridTile, TILE_CELLS};
-use tilt3d_tests::bin;
+use tilt3d_shared_types::TILE_CELLS;
+use tilt3d_tests::{bin, tile_from_export};
 
 const CELL: f64 = 0.03;
 const STEP: f64 = 0.02;
@@ -49,18 +47,7 @@ fn run(dir: &Path, name: &str, extra: &str) -> MapExport {
 /// The costmap of the 3 m × 3 m tile whose corner is world (x0, y0).
 fn costmap(export: &MapExport, x0: f64, y0: f64) -> Vec<i8> {
     let (m0, n0) = ((x0 / CELL).floor() as i64, (y0 / CELL).floor() as i64);
-    let mut tile = Box::new(GridTile::zeroed());
-    for a in 0..TILE_CELLS {
-        for b in 0..TILE_CELLS {
-            let (m, n) = (m0 + a as i64, n0 + b as i64);
-            let (ea, eb) = (m - export.meta.m0, n - export.meta.n0);
-            let inside = ea >= 0 && eb >= 0 && (ea as usize) < export.rows && (eb as usize) < export.cols;
-            let i = a * TILE_CELLS + b;
-            tile.obstacle[i] = if inside { export.obstacle[ea as usize * export.cols + eb as usize] } else { -1 };
-            tile.elevation_steps[i] =
-                export.elevation_at(m, n).map_or(ELEVATION_UNKNOWN, |z| height_steps(f64::from(z), STEP));
-        }
-    }
+    let tile = tile_from_export(export, m0, n0, STEP);
     let mut out = vec![0i8; TILE_CELLS * TILE_CELLS];
     Traversability::new(&TraversabilityConfig::default(), CELL, STEP).costmap(&tile, &mut out);
     out

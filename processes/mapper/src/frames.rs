@@ -130,6 +130,20 @@ pub struct WorldPose {
     pub roll_rad: f64,
 }
 
+impl WorldPose {
+    /// The Eq. 6 inputs of a pose as the wire carries it (degrees → radians).
+    pub fn of(p: &tilt3d_shared_types::PoseStamped) -> Self {
+        Self {
+            x_m: p.x_m,
+            y_m: p.y_m,
+            z_m: p.z_m,
+            heading_rad: p.heading_deg.to_radians(),
+            pitch_rad: p.pitch_deg.to_radians(),
+            roll_rad: p.roll_deg.to_radians(),
+        }
+    }
+}
+
 /// Eq. 6: T_w = Trans(x, y, z) · Rot(z, θ) · Rot(y, −α) · Rot(x, φ′), robot
 /// frame → world frame, with φ′ from Eq. 7. `None` when Eq. 7 has no solution.
 pub fn robot_to_world(pose: &WorldPose) -> Option<RigidTransform> {

@@ -58,14 +58,7 @@ pub fn transforms<'a>(
     p: &PoseStamped,
     s: Option<&TurntableState>,
 ) -> Option<([Transform<'a>; 4], usize)> {
-    let pose = WorldPose {
-        x_m: p.x_m,
-        y_m: p.y_m,
-        z_m: p.z_m,
-        heading_rad: p.heading_deg.to_radians(),
-        pitch_rad: p.pitch_deg.to_radians(),
-        roll_rad: p.roll_deg.to_radians(),
-    };
+    let pose = WorldPose::of(p);
     // A NaN or unphysical pose (Eq. 7 without a solution) goes out as nothing.
     let base =
         robot_to_world(&pose).filter(|t| t.translation.iter().chain(t.rotation.iter()).all(|v| v.is_finite()))?;

@@ -188,14 +188,7 @@ fn transform(parent: &str, child: &str, t: &RigidTransform, stamp: Timestamp) ->
 pub fn pose_transform(pose: &PoseStamped, clock: &StampClock) -> Result<FrameTransform, ConvertError> {
     let p = pose;
     let finite = [p.x_m, p.y_m, p.z_m, p.heading_deg, p.pitch_deg, p.roll_deg].iter().all(|v| v.is_finite());
-    let wp = WorldPose {
-        x_m: p.x_m,
-        y_m: p.y_m,
-        z_m: p.z_m,
-        heading_rad: p.heading_deg.to_radians(),
-        pitch_rad: p.pitch_deg.to_radians(),
-        roll_rad: p.roll_deg.to_radians(),
-    };
+    let wp = WorldPose::of(p);
     let t = if finite { robot_to_world(&wp) } else { None }.ok_or(ConvertError::BadPose { seq: p.seq })?;
     Ok(transform(frame::WORLD, frame::ROBOT, &t, clock.timestamp(p.stamp_ns)))
 }
