@@ -222,6 +222,8 @@ fn ros2_tools_find_the_node_and_read_the_map_the_robot_exports() {
     let h = &c["hostile"];
     assert_eq!(h["queries"], 2000, "{h}");
     assert!(h["costmaps_during_and_after"].as_u64().unwrap() >= 4, "{h}");
+    // A subscriber with a QoS DDS would call incompatible still gets the costmap.
+    assert!(h["odd_qos_costmaps"].as_u64().unwrap() >= 3, "{h}");
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(run_dir.join("summary.json")).unwrap()).unwrap();
     let bridge = &summary["bridge"];

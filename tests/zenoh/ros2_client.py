@@ -200,6 +200,13 @@ def main():
                 f"@ros2_lv/{args.domain}/zz/1/3/MS/%/%/x/%tilt3d%costmap/nav_msgs::msg::dds_::OccupancyGrid_/"
                 f"{hashes['nav_msgs/msg/OccupancyGrid']}/2:1:2,0:,:,:,,",
             )]
+            # A subscriber whose QoS a DDS publisher would refuse (best effort,
+            # transient local, keep all): rmw_zenoh has no incompatible QoS,
+            # and its history query finds no queryable of ours to ask.
+            odd_qos = []
+            odd = sdk.ROS2Subscriber(topic=costmap_fqn, msg_type="nav_msgs/msg/OccupancyGrid",
+                                     callback=lambda m: odd_qos.append(m.info.width), qos="2:1:2,:,:,:,,",
+                                     router_ip=host, router_port=int(port), domain_id=args.domain)
             replies = 0
             for i in range(2000):
                 for reply in session.get(f"{args.domain}/**" if i % 2 else "@ros2_lv/**", timeout=0.05):
@@ -208,7 +215,8 @@ def main():
             time.sleep(1.0)
             with lock:
                 after = seen["costmap"]["count"]
-            hostile = {"queries": 2000, "replies": replies, "flood_s": flood_s,
+            odd.close()
+            hostile = {"queries": 2000, "replies": replies, "flood_s": flood_s, "odd_qos_costmaps": len(odd_qos),
                        "costmaps_before": before, "costmaps_during_and_after": after - before,
                        "tokens": len(tokens)}
 
