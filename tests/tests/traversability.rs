@@ -2,8 +2,8 @@
 //! robot drives up ramps of 5°, 10° and 20° and past a 10 cm step, the whole
 //! robot runs in simulated time (`tilt3d-sim offline`), and the map it
 //! exports is costed by the bridge's own rules. A 10° ramp must be passable
-//! with a cost that rises with the slope; a 20° ramp and the step lethal.
-//! (Gravel has no scenario form; its unit test is in tilt3d-ros2's cost.rs.)
+//! with a cost that rises with the slope; a 20° ramp and the step lethal;
+//! a bed of gravel (stones of 1–3 cm as small boxes) costlier than the floor.
 
 use std::path::Path;
 use std::process::Command;
@@ -140,4 +140,61 @@ fn a_ten_centimetre_step_is_lethal_and_the_floor_beside_it_is_not() {
         floor > 1000 && (floor_lethal as f64 / floor as f64) < 0.01,
         "{floor_lethal} of {floor} floor cells lethal"
     );
+}
+
+#[test]
+fn gravel_costs_more_than_the_flat_floor_beside_it() {
+    let dir = tempfile::tempdir().unwrap();
+    // A 0.6 m × 1.2 m bed beside the path, x 1.5..2.7 m, y 0.3..0.9 m: stones
+    // of 6–8 cm side and 2–5 cm height on a 9 cm pitch (a fixed pattern, so the
+    // run is the same every time). Stones below the map's resolution (3 cm
+    // cells, 2 cm steps, the median of Eq. 12) vanish into a flat floor.
+    let mut stones = String::new();
+    for i in 0..13 {
+        for j in 0..7 {
+            let h = 0.02 + 0.015 * ((i * 7 + j * 13) % 3) as f64;
+            let side = 0.06 + 0.01 * ((i * 5 + j * 3) % 3) as f64;
+            let (x, y) = (1.54 + 0.09 * i as f64, 0.34 + 0.09 * j as f64);
+            stones += &format!(
+                "[[box]]\ncenter = [{x:.3}, {y:.3}]\nsize = [{side:.3}, {side:.3}, {h:.3}]\nyaw_deg = {}\n",
+                (i * 17 + j * 29) % 90
+            );
+        }
+    }
+    let e = run(dir.path(), "gravel", &stones);
+    let (x0, y0) = (0.6, -1.5);
+    let c = costmap(&e, x0, y0);
+    let (mut gravel, mut floor) = (Vec::new(), Vec::new());
+    for a in 0..TILE_CELLS {
+        for b in 0..TILE_CELLS {
+            let v = c[a * TILE_CELLS + b];
+            if v == UNKNOWN {
+                continue;
+            }
+            let (x, y) = (x0 + (a as f64 + 0.5) * CELL, y0 + (b as f64 + 0.5) * CELL);
+            if (1.7..2.5).contains(&x) && (0.45..0.75).contains(&y) {
+                gravel.push(v);
+            } else if (1.7..2.5).contains(&x) && (-0.75..-0.45).contains(&y) {
+                // The same stretch on the other side of the path.
+                floor.push(v);
+            }
+        }
+    }
+    let mean = |v: &[i8]| v.iter().map(|&x| f64::from(x)).sum::<f64>() / v.len() as f64;
+    eprintln!(
+        "gravel: {} cells, mean {:.1}, not free {:.1} %, lethal {:.1} %; floor: {} cells, mean {:.1}, not free {:.1} %",
+        gravel.len(),
+        mean(&gravel),
+        share(&gravel, |x| x > 0) * 100.0,
+        share(&gravel, |x| x == LETHAL) * 100.0,
+        floor.len(),
+        mean(&floor),
+        share(&floor, |x| x > 0) * 100.0,
+    );
+    assert!(gravel.len() > 100 && floor.len() > 100, "{} gravel, {} floor cells seen", gravel.len(), floor.len());
+    // The map's 3 cm cells, 2 cm steps and median (Eq. 12) flatten much of a
+    // stone bed: costlier, not impassable.
+    assert!(mean(&gravel) > mean(&floor) + 1.0, "gravel {:.1} vs floor {:.1}", mean(&gravel), mean(&floor));
+    assert!(share(&gravel, |x| x > 0) >= 0.05 + 3.0 * share(&floor, |x| x > 0), "gravel is graded more often");
+    assert!(share(&floor, |x| x == LETHAL) < 0.01);
 }
