@@ -167,6 +167,18 @@ mod tests {
     }
 
     #[test]
+    fn the_outlier_test_is_off_or_at_least_one_allowance() {
+        let parse =
+            |k: &str| RobotConfig::from_toml_str(&format!("[filter.edge_aware]\noutlier_factor = {k}\n"), "r.toml");
+        assert_eq!(parse("0.0").unwrap().filter.edge_aware.outlier_factor, 0.0);
+        assert_eq!(parse("1.5").unwrap().filter.edge_aware.outlier_factor, 1.5);
+        for bad in ["0.5", "-1.0", "nan"] {
+            let err = parse(bad).unwrap_err().to_string();
+            assert!(err.contains("filter.edge_aware.outlier_factor") && err.contains("0 (off)"), "{bad}: {err}");
+        }
+    }
+
+    #[test]
     fn unknown_section_is_named() {
         let err = RobotConfig::from_toml_str("[dafx]\n", "robot.toml").unwrap_err().to_string();
         assert!(err.contains("dafx"), "{err}");

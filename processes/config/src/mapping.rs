@@ -105,6 +105,11 @@ pub struct EdgeFilterConfig {
     /// While robot and table stand still, a return no cross neighbour
     /// confirms within this is rejected, cm.
     pub still_delta_cm: f64,
+    /// Off both fits by more than this many allowances, and confirmed by no
+    /// cross neighbour (Eq. 10) within Eq. 11's δ: rejected as isolated.
+    /// 0 turns the test off (the default). It trades clean beams for fewer
+    /// noisy far-floor cells (README, "Beyond the DAF").
+    pub outlier_factor: f64,
 }
 
 impl Default for EdgeFilterConfig {
@@ -117,6 +122,7 @@ impl Default for EdgeFilterConfig {
             pulse_margin_cm: 3.0,
             beam_jitter_deg: 0.1,
             still_delta_cm: 3.0,
+            outlier_factor: 0.0,
         }
     }
 }
@@ -130,6 +136,10 @@ impl Validate for EdgeFilterConfig {
         v.range("pulse_margin_cm", self.pulse_margin_cm, 0.0, 100.0);
         v.range("beam_jitter_deg", self.beam_jitter_deg, 0.0, 5.0);
         v.range("still_delta_cm", self.still_delta_cm, 0.1, 100.0);
+        let k = self.outlier_factor;
+        if !(k == 0.0 || (1.0..=100.0).contains(&k)) {
+            v.push("outlier_factor", format!("{k} must be 0 (off) or within [1, 100]"));
+        }
     }
 }
 

@@ -26,7 +26,11 @@
 //!   pulse noise among no-echo beams looks like), or, while robot and table
 //!   stand still, one that no cross neighbour (Eq. 10) confirms within
 //!   `still_delta_cm`: with nothing moving, a clean surface is re-measured
-//!   every scan.
+//!   every scan; with `outlier_factor` > 0 also, moving or not, a range off
+//!   both fits by more than that many allowances that no cross neighbour
+//!   confirms within Eq. 11's δ (the DAF's test, asked only of outliers; a
+//!   beam with one fit only is left to the pulse test: asking it too cost
+//!   0.6 % of the obstacle course's clean beams for no fewer false cells).
 //!
 //! The one-scan delay of the DAF is kept (the still test needs scan i+1);
 //! the fits cost O(1) per beam from prefix sums computed once per scan,
@@ -214,6 +218,11 @@ impl EdgeAwareFilter {
                 {
                     return RejectReason::Pulse;
                 }
+                let k = self.cfg.outlier_factor;
+                if k > 0.0 && el > k * al && er > k * ar && !confirmed_by_cross_neighbour(prev, cur, next, j, delta_cm)
+                {
+                    return RejectReason::Isolated;
+                }
             }
         } else if let Some(line) = left.or(right) {
             // One surface only (the other side is no echo or the scan's end):
@@ -229,15 +238,27 @@ impl EdgeAwareFilter {
                 }
             }
         }
-        if still {
-            let (up, down) = same_beam(prev, next, j);
-            let d = min_neighbour_difference_cm(rho as f32, [up, down, left_nb, right_nb]);
-            if !d.is_some_and(|d| f64::from(d) <= self.cfg.still_delta_cm) {
-                return RejectReason::Isolated;
-            }
+        if still && !confirmed_by_cross_neighbour(prev, cur, next, j, self.cfg.still_delta_cm) {
+            return RejectReason::Isolated;
         }
         RejectReason::None
     }
+}
+
+/// Whether one of beam `j`'s four cross neighbours (Eq. 10: the same beam in
+/// the scans before and after, the adjacent beams of its scan) lies within
+/// `delta_cm` of it.
+fn confirmed_by_cross_neighbour(
+    prev: Option<&[f32]>,
+    cur: &[f32],
+    next: Option<&[f32]>,
+    j: usize,
+    delta_cm: f64,
+) -> bool {
+    let (up, down) = same_beam(prev, next, j);
+    let left = if j > 0 { cur[j - 1] } else { f32::NAN };
+    let right = cur.get(j + 1).copied().unwrap_or(f32::NAN);
+    min_neighbour_difference_cm(cur[j], [up, down, left, right]).is_some_and(|d| f64::from(d) <= delta_cm)
 }
 
 /// Whether beam `j` of the scan before or after lies within `delta_cm` of `rho`.
@@ -338,5 +359,27 @@ mod tests {
         f.prepare(&cur, 0.5);
         assert_eq!(f.judge(Some(&s), &cur, Some(&s), 12, true, 8.0), RejectReason::Isolated);
         assert_eq!(f.judge(Some(&s), &cur, Some(&s), 13, true, 8.0), RejectReason::None);
+    }
+
+    #[test]
+    fn the_outlier_test_rejects_only_what_no_cross_neighbour_confirms() {
+        let s: Vec<f32> = (0..40).map(|j| 400.0 + 0.3 * j as f32).collect();
+        let mut cur = s.clone();
+        cur[15] += 6.0; // off both fits, inside the pulse margin
+        let on = EdgeFilterConfig { outlier_factor: 1.5, ..EdgeFilterConfig::default() };
+        let mut f = EdgeAwareFilter::new(&on, 64);
+        f.prepare(&cur, 0.5);
+        assert_eq!(f.judge(None, &cur, None, 15, false, 4.0), RejectReason::Isolated);
+        for j in [13, 14, 16, 17] {
+            assert_eq!(f.judge(None, &cur, None, j, false, 4.0), RejectReason::None, "beam {j}");
+        }
+        // The scan before saw the same range at this beam: confirmed (Eq. 10).
+        let mut before = s.clone();
+        before[15] = cur[15] + 1.0;
+        assert_eq!(f.judge(Some(&before), &cur, None, 15, false, 4.0), RejectReason::None);
+        // Off (the default): kept, as before the test existed.
+        let mut off = filter();
+        off.prepare(&cur, 0.5);
+        assert_eq!(off.judge(None, &cur, None, 15, false, 4.0), RejectReason::None);
     }
 }

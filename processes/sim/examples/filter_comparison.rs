@@ -8,7 +8,8 @@
 //! With `-- --frontier`: the edge-aware filter's frontier in motion instead,
 //! mixed rejected against clean lost on the three moving worlds over its two
 //! thresholds (`allowance_sigmas`: how far off a fit is off its surface;
-//! `jump_sigmas`: how large a step between adjacent beams is an edge).
+//! `jump_sigmas`: how large a step between adjacent beams is an edge), and
+//! with the outlier test (`outlier_factor`) at four settings.
 //!
 //! Columns: mixed pixels rejected, clean beams lost, pulse noise rejected,
 //! and the experiments' outcome: obstacles ≥ 5 cm marked / 3 cm box marked,
@@ -131,6 +132,11 @@ fn settings(frontier: bool) -> Vec<(String, RobotConfig)> {
             robot.filter.edge_aware.allowance_sigmas = allowance;
             v.push((format!("edge-aware, jump {jump}σ, allowance {allowance}σ"), robot));
         }
+    }
+    for outlier in [1.25, 1.5, 2.0, 3.0] {
+        let mut robot = with(FilterKind::EdgeAware);
+        robot.filter.edge_aware.outlier_factor = outlier;
+        v.push((format!("edge-aware, outlier test {outlier} allowances"), robot));
     }
     v
 }
