@@ -113,25 +113,22 @@ impl LatencyHistogram {
     }
 }
 
-/// Percentiles of a [`LatencyHistogram`].
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+/// Percentiles of a [`LatencyHistogram`], as the stats files write them
+/// (`p99_9_us`, the mean to 0.1 µs).
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
 pub struct LatencySummary {
     pub count: u64,
     pub p50_us: u64,
     pub p99_us: u64,
+    #[serde(rename = "p99_9_us")]
     pub p999_us: u64,
     pub max_us: u64,
+    #[serde(serialize_with = "tenths")]
     pub mean_us: f64,
 }
 
-impl LatencySummary {
-    /// As a JSON object text (no serde dependency in this crate).
-    pub fn to_json(&self) -> String {
-        format!(
-            "{{\"count\": {}, \"p50_us\": {}, \"p99_us\": {}, \"p99_9_us\": {}, \"max_us\": {}, \"mean_us\": {:.1}}}",
-            self.count, self.p50_us, self.p99_us, self.p999_us, self.max_us, self.mean_us
-        )
-    }
+fn tenths<S: serde::Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_f64((v * 10.0).round() / 10.0)
 }
 
 /// Counts the messages a stream lost between two received ones.
@@ -181,6 +178,20 @@ mod tests {
         }
         let p = h.percentile_us(50.0) as f64;
         assert!((p - 12_345.0).abs() / 12_345.0 < 0.02, "{p}");
+    }
+
+    #[test]
+    fn a_summary_writes_the_stats_files_field_names() {
+        let mut h = LatencyHistogram::new();
+        for us in [100, 200, 301] {
+            h.record_ns(us * 1000);
+        }
+        let v = serde_json::to_value(h.summary()).unwrap();
+        assert_eq!(v["count"], 3);
+        assert_eq!(v["p99_9_us"], 301);
+        assert!(v.get("p999_us").is_none());
+        // 601 / 3 = 200.333… µs, written to 0.1 µs.
+        assert_eq!(v["mean_us"], 200.3);
     }
 
     #[test]

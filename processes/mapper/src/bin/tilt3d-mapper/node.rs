@@ -20,7 +20,8 @@ use tilt3d_common::clock::{monotonic_ns, thread_cpu_ns};
 use tilt3d_common::config::RobotConfig;
 use tilt3d_common::heartbeat::HeartbeatPublisher;
 use tilt3d_common::ipc::Ipc;
-use tilt3d_common::stats::LatencyHistogram;
+use tilt3d_common::stats::{LatencyHistogram, LatencySummary};
+use tilt3d_mapper::edge_filter::RejectReason;
 use tilt3d_mapper::state_gate::{GateCounters, StateGate, cut_pose, cycle_verdict, fill_cycle_tile};
 use tilt3d_mapper::{BeamLog, Mapper};
 use tilt3d_shared_types::{FlatnessVerdict, GridTile, PoseStamped, ScanPacket, TurntableState, services};
@@ -367,6 +368,88 @@ struct LoopStats {
     gate: GateCounters,
 }
 
+/// mapper_stats.json: the loop's latencies and the mapping core's and the
+/// loop's counters.
+#[derive(serde::Serialize)]
+struct MapperStats {
+    latency_receive_to_publish_us: LatencySummary,
+    latency_receive_to_wake_us: LatencySummary,
+    latency_processing_us: LatencySummary,
+    processing_cpu_us: LatencySummary,
+    latency_checkpoint_us: LatencySummary,
+    checkpoint_write_us: LatencySummary,
+    scans_received: u64,
+    /// Over every instance (the resume point's count).
+    scans_processed: u64,
+    scans_processed_this_instance: u64,
+    beams_used: u64,
+    beams_no_echo: u64,
+    beams_daf_rejected: u64,
+    beams_rejected_by_reason: RejectedByReason,
+    beams_unused: u64,
+    beams_state_missing: u64,
+    seq_breaks: u64,
+    bad_packets: u64,
+    degraded_scans: u64,
+    overruns: u64,
+    shed_scans: u64,
+    missed_deadlines: u64,
+    checkpoints_skipped_busy: u64,
+    late_state_samples: u64,
+    late_state_samples_needed: u64,
+    early_release_scans: u64,
+    state_queue_overflows: u64,
+}
+
+/// The filter's rejections by [`RejectReason`].
+#[derive(serde::Serialize)]
+struct RejectedByReason {
+    daf: u64,
+    mixed: u64,
+    pulse: u64,
+    isolated: u64,
+}
+
+impl MapperStats {
+    fn new(mapper: &Mapper, latency: &Latencies, l: &LoopStats) -> Self {
+        let c = mapper.counters();
+        let by = |r: RejectReason| c.rejected_by_reason[r as usize];
+        Self {
+            latency_receive_to_publish_us: latency.receive_to_publish.summary(),
+            latency_receive_to_wake_us: latency.wake.summary(),
+            latency_processing_us: latency.processing.summary(),
+            processing_cpu_us: latency.processing_cpu.summary(),
+            latency_checkpoint_us: latency.checkpoint.summary(),
+            checkpoint_write_us: latency.checkpoint_write.summary(),
+            scans_received: c.scans_received,
+            scans_processed: l.scans_total,
+            scans_processed_this_instance: c.scans_processed,
+            beams_used: c.beams_used,
+            beams_no_echo: c.beams_no_echo,
+            beams_daf_rejected: c.beams_daf_rejected,
+            beams_rejected_by_reason: RejectedByReason {
+                daf: by(RejectReason::Daf),
+                mixed: by(RejectReason::Mixed),
+                pulse: by(RejectReason::Pulse),
+                isolated: by(RejectReason::Isolated),
+            },
+            beams_unused: c.beams_unused,
+            beams_state_missing: c.beams_state_missing,
+            seq_breaks: c.seq_breaks,
+            bad_packets: c.bad_packets,
+            degraded_scans: c.degraded_scans,
+            overruns: l.overruns,
+            shed_scans: l.shed_scans,
+            missed_deadlines: l.missed_deadlines,
+            checkpoints_skipped_busy: l.checkpoints_busy,
+            late_state_samples: l.gate.late_samples,
+            late_state_samples_needed: l.gate.late_samples_needed,
+            early_release_scans: l.gate.early_release_scans,
+            state_queue_overflows: l.gate.queue_overflows,
+        }
+    }
+}
+
 /// Replaces the export directory whole (map, beam decisions, stats): a
 /// reader sees the previous export or this one, never a mix.
 fn write_export(
@@ -383,46 +466,8 @@ fn write_export(
     if let Some(log) = beams {
         log.write(dir)?;
     }
-    let c = mapper.counters();
-    let summary = |h: &LatencyHistogram| {
-        let s = h.summary();
-        serde_json::json!({
-            "count": s.count, "p50_us": s.p50_us, "p99_us": s.p99_us,
-            "p99_9_us": s.p999_us, "max_us": s.max_us, "mean_us": (s.mean_us * 10.0).round() / 10.0,
-        })
-    };
-    let stats = serde_json::json!({
-        "latency_receive_to_publish_us": summary(&latency.receive_to_publish),
-        "latency_receive_to_wake_us": summary(&latency.wake),
-        "latency_processing_us": summary(&latency.processing),
-        "processing_cpu_us": summary(&latency.processing_cpu),
-        "latency_checkpoint_us": summary(&latency.checkpoint),
-        "checkpoint_write_us": summary(&latency.checkpoint_write),
-        "scans_received": c.scans_received,
-        "scans_processed": l.scans_total,
-        "scans_processed_this_instance": c.scans_processed,
-        "beams_used": c.beams_used,
-        "beams_no_echo": c.beams_no_echo,
-        "beams_daf_rejected": c.beams_daf_rejected,
-        "beams_rejected_by_reason": {
-            "daf": c.rejected_by_reason[1], "mixed": c.rejected_by_reason[2],
-            "pulse": c.rejected_by_reason[3], "isolated": c.rejected_by_reason[4],
-        },
-        "beams_unused": c.beams_unused,
-        "beams_state_missing": c.beams_state_missing,
-        "seq_breaks": c.seq_breaks,
-        "bad_packets": c.bad_packets,
-        "degraded_scans": c.degraded_scans,
-        "overruns": l.overruns,
-        "shed_scans": l.shed_scans,
-        "missed_deadlines": l.missed_deadlines,
-        "checkpoints_skipped_busy": l.checkpoints_busy,
-        "late_state_samples": l.gate.late_samples,
-        "late_state_samples_needed": l.gate.late_samples_needed,
-        "early_release_scans": l.gate.early_release_scans,
-        "state_queue_overflows": l.gate.queue_overflows,
-    });
-    let stats = format!("{stats:#}\n");
+    let stats = MapperStats::new(mapper, latency, &l);
+    let stats = format!("{}\n", serde_json::to_string_pretty(&stats)?);
     tilt3d_files::write_atomic(&dir.join("mapper_stats.json"), stats.as_bytes())?;
     staged.commit()?;
     tracing::info!(dir = %cfg.mapper.export_dir.display(), "map export written");
