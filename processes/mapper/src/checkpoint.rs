@@ -20,7 +20,6 @@
 
 use std::path::Path;
 
-use crate::MapperError;
 use crate::grid::ElevationGrid;
 
 const MAGIC: &[u8; 8] = b"T3DMAPCK";
@@ -222,7 +221,7 @@ pub fn decode_into(bytes: &[u8], grid: &mut ElevationGrid) -> Result<(), Checkpo
 }
 
 /// Writes `grid`'s checkpoint to `path` atomically (tilt3d-files).
-pub fn save(grid: &ElevationGrid, path: &Path) -> Result<(), MapperError> {
+pub fn save(grid: &ElevationGrid, path: &Path) -> Result<(), tilt3d_files::FileError> {
     let bytes = encode(grid);
     tilt3d_files::write_atomic(path, &bytes)?;
     tracing::info!(path = %path.display(), bytes = bytes.len(), chunks = grid.chunk_count(), "map checkpoint written");

@@ -67,7 +67,7 @@ use std::hash::{BuildHasherDefault, Hasher};
 
 use tilt3d_config::{BlindAreaPolicy, FlatnessConfig, GridConfig, SmoothingConfig};
 
-use crate::flatness::obstacle_update;
+use crate::obstacle_memory::obstacle_update;
 use crate::smoothing::{GaussianKernel, MAX_MEDIAN_WINDOW, median_of};
 
 /// Eq. 8 with floor: the index of coordinate `v_m` in cells of `cell_m`.

@@ -12,14 +12,19 @@
 //! Modules follow the processing order: [`frames`] (Eq. 1–3, 6–7),
 //! [`error_budget`] (Eq. 4–5), [`history`] (state at each beam's time),
 //! [`daf`] (Eq. 9–11), [`grid`] (Eq. 8), [`smoothing`] (Eq. 12),
-//! [`flatness`] (Eq. 13–14), [`pipeline`], then [`export`] and [`npy`]
-//! (docs/interfaces.md), [`checkpoint`] and [`datasets`]; [`state_gate`] is the
-//! rule feeding the samples that makes a run replayable exactly.
+//! [`obstacle_memory`] (Eq. 14), [`flatness`] (Eq. 13–14), [`pipeline`],
+//! then [`export`], [`beam_log`] and [`npy`] (docs/interfaces.md),
+//! [`checkpoint`] and [`datasets`]; [`state_gate`] is the rule feeding the
+//! samples that makes a run replayable exactly. [`error`] holds
+//! [`MapperError`]. No module imports one that imports it back, and none
+//! reaches up into this root.
 
+pub mod beam_log;
 pub mod checkpoint;
 pub mod daf;
 pub mod datasets;
 pub mod edge_filter;
+pub mod error;
 pub mod error_budget;
 pub mod export;
 pub mod flatness;
@@ -27,36 +32,16 @@ pub mod frames;
 pub mod grid;
 pub mod history;
 pub mod npy;
+pub mod obstacle_memory;
 pub mod pipeline;
 pub mod smoothing;
 pub mod state_gate;
 
+pub use beam_log::BeamLog;
 pub use checkpoint::CheckpointError;
-pub use export::{BeamLog, MapExport, MapMeta, read_map_export, write_map_export};
+pub use error::MapperError;
+pub use export::{MapExport, MapMeta, read_map_export, write_map_export};
 pub use flatness::PlanarPose;
 pub use grid::{ElevationGrid, GridScanStats};
 pub use history::PushError;
 pub use pipeline::{BeamCounts, BeamDecision, Mapper, MapperCounters, ScanReport};
-
-/// Errors of the mapping core's non-hot-path operations.
-#[derive(Debug, thiserror::Error)]
-pub enum MapperError {
-    #[error(transparent)]
-    Config(#[from] tilt3d_config::ConfigError),
-    #[error("{path}: {source}")]
-    Io { path: std::path::PathBuf, source: std::io::Error },
-    #[error(transparent)]
-    File(#[from] tilt3d_files::FileError),
-    #[error(transparent)]
-    Npy(#[from] npy::NpyError),
-    #[error("{path}: {message}")]
-    Json { path: std::path::PathBuf, message: String },
-    #[error("{path}: {message}")]
-    Export { path: std::path::PathBuf, message: String },
-    #[error(transparent)]
-    Checkpoint(#[from] CheckpointError),
-    #[error("{path}: {source}")]
-    CheckpointFile { path: std::path::PathBuf, source: CheckpointError },
-    #[error("scan {seq} has {got} beams, the beam log's rows have {expected}")]
-    BeamLogWidth { seq: u64, expected: usize, got: usize },
-}

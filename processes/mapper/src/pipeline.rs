@@ -24,9 +24,9 @@ use tilt3d_shared_types::{
     FlatnessVerdict, GridTile, MAX_BEAMS, PoseStamped, RangeUnit, ScanPacket, StripState, TurntableState,
 };
 
-use crate::MapperError;
 use crate::daf::{DafThreshold, DafVerdict, Motion, judge_beam, range_word_to_cm};
 use crate::edge_filter::{EdgeAwareFilter, RejectReason};
+use crate::error::MapperError;
 use crate::error_budget::{ErrorInputs, height_error_cm_sc};
 use crate::flatness::{PlanarPose, StripSummary, fill_tile, fill_tile_cells, fill_verdict, judge_strip};
 use crate::frames::{RigidTransform, robot_to_world_sc, scanner_to_robot_sc};
@@ -768,7 +768,7 @@ impl Mapper {
 
     /// Writes the checkpoint atomically (temp file + rename).
     pub fn save_checkpoint(&self, path: &Path) -> Result<(), MapperError> {
-        crate::checkpoint::save(&self.grid, path)
+        Ok(crate::checkpoint::save(&self.grid, path)?)
     }
 
     pub fn load_checkpoint(&mut self, path: &Path) -> Result<(), MapperError> {

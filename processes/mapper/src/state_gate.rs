@@ -24,7 +24,7 @@ use std::collections::VecDeque;
 use tilt3d_shared_types::{FlatnessVerdict, GridTile, PoseStamped, ScanPacket, TurntableState};
 
 use crate::history::Sample;
-use crate::{Mapper, ScanReport};
+use crate::pipeline::{Mapper, ScanReport};
 
 /// Samples queued per stream by default: 5 s of turntable states at 200 Hz.
 pub const DEFAULT_QUEUE_SAMPLES: usize = 1024;

@@ -52,8 +52,8 @@ use std::path::Path;
 
 use tilt3d_config::{BlindAreaPolicy, MountConfig, RobotConfig};
 use tilt3d_mapper::datasets::{DatasetError, LmsLayout, cm_scan_packet};
-use tilt3d_mapper::flatness::obstacle_update;
 use tilt3d_mapper::frames::{WorldPose, robot_to_world, scanner_to_robot};
+use tilt3d_mapper::obstacle_memory::obstacle_update;
 use tilt3d_mapper::{BeamDecision, ElevationGrid, Mapper};
 use tilt3d_scanner::codec::{MeasuringMode, ScanGeometry};
 use tilt3d_shared_types::{
