@@ -42,47 +42,10 @@
 
 pub mod latency;
 pub mod machine;
+pub mod results;
+pub mod shm;
 pub mod stats;
 pub mod transport;
 
-use std::path::PathBuf;
-
-/// Where a result goes without `--json`: `<target>/tilt3d-bench/<bench>-<unix time>.json`,
-/// beside the build (the binary is `<target>/<profile>/tilt3d-bench`), never in the source tree.
-pub fn default_json_path(bench: &str) -> PathBuf {
-    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
-    let base = std::env::current_exe()
-        .ok()
-        .and_then(|p| p.parent().and_then(|d| d.parent()).map(|d| d.join("tilt3d-bench")))
-        .unwrap_or_else(|| std::env::temp_dir().join("tilt3d-bench"));
-    base.join(format!("{bench}-{secs}.json"))
-}
-
-/// Prefix of every iceoryx2 group the bench creates (`t3dbench_<pid>_`).
-pub const RUN_PREFIX: &str = "t3dbench_";
-
-/// Removes what a per-run iceoryx2 group leaves in /dev/shm once all its
-/// nodes are gone: the global management segment (named per prefix and
-/// version) outlives the nodes by design. Only touches names with the
-/// bench's own `prefix` (which carries this process's id).
-pub fn remove_run_shm(prefix: &str) {
-    if !prefix.starts_with(RUN_PREFIX) || prefix.len() <= RUN_PREFIX.len() {
-        return;
-    }
-    let Ok(dir) = std::fs::read_dir("/dev/shm") else { return };
-    for e in dir.flatten() {
-        if e.file_name().to_str().is_some_and(|n| n.starts_with(prefix)) {
-            let _ = std::fs::remove_file(e.path());
-        }
-    }
-}
-
-/// Writes `value` as pretty JSON to `path`, creating its directory.
-pub fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> anyhow::Result<()> {
-    use anyhow::Context;
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    }
-    let text = serde_json::to_string_pretty(value)?;
-    std::fs::write(path, text + "\n").with_context(|| format!("writing {}", path.display()))
-}
+pub use results::{default_json_path, write_json};
+pub use shm::{RUN_PREFIX, remove_run_shm};

@@ -658,10 +658,9 @@ pub fn run(args: &LatencyArgs) -> Result<LatencyReport> {
 
     let mode_name = format!("{:?}", args.mode).to_lowercase();
     let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
-    let dir = args
-        .run_dir
-        .clone()
-        .unwrap_or_else(|| crate::default_json_path("x").with_file_name(format!("latency-{mode_name}-{stamp}")));
+    let dir = args.run_dir.clone().unwrap_or_else(|| {
+        crate::results::default_json_path("x").with_file_name(format!("latency-{mode_name}-{stamp}"))
+    });
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let dir = dir.canonicalize()?;
 
@@ -690,7 +689,7 @@ pub fn run(args: &LatencyArgs) -> Result<LatencyReport> {
         template,
         // Short: iceoryx2's event sockets live under it (108-byte limit).
         std::env::temp_dir().join(format!("t3dbench-{}", std::process::id())),
-        format!("{}{}_", crate::RUN_PREFIX, std::process::id()),
+        format!("{}{}_", crate::shm::RUN_PREFIX, std::process::id()),
         realtime.clone(),
     );
     let robot_path = dir.join("robot.toml");
@@ -764,7 +763,7 @@ pub fn run(args: &LatencyArgs) -> Result<LatencyReport> {
         std::fs::read_to_string(dir.join("fleet-out/robots.json")).ok()
     });
     // The group and the bench's node are gone now.
-    crate::remove_run_shm(&robot.ipc.prefix);
+    crate::shm::remove_run_shm(&robot.ipc.prefix);
     let Measured { collector, ended_early, processes, cpu, steal, counters, measured_from_ns } = outcome?;
     let (misses, misses_by_cause) =
         name_misses(&collector, steal.as_ref(), &counters, plan.robot.ipc.heartbeat_ms * 1_000_000, measured_from_ns);

@@ -534,7 +534,7 @@ fn run_round_dyn(
 pub fn run_ipc_config(dir: &Path) -> IpcConfig {
     IpcConfig {
         root_path: dir.join("iox2"),
-        prefix: format!("{}{}_", crate::RUN_PREFIX, std::process::id()),
+        prefix: format!("{}{}_", crate::shm::RUN_PREFIX, std::process::id()),
         ..IpcConfig::default()
     }
 }
@@ -599,7 +599,7 @@ pub fn run(args: &TransportArgs) -> Result<TransportReport> {
     let mut run = Run { ipc, ipc_cfg, dir, next_id: 0 };
     let measured = measure_all(args, &machine, &mut run);
     drop(run);
-    crate::remove_run_shm(&prefix);
+    crate::shm::remove_run_shm(&prefix);
     let (results, skipped) = measured?;
 
     Ok(TransportReport {

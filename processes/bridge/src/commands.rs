@@ -22,7 +22,7 @@ use zenoh::bytes::{Encoding, ZBytes};
 use zenoh::handlers::{RingChannel, RingChannelHandler};
 use zenoh::query::{Query, Queryable};
 
-use crate::run::BridgeError;
+use crate::error::BridgeError;
 use crate::wire;
 
 /// How long a remote command waits for the controller's reply.

@@ -14,10 +14,13 @@
 //! - [`run`]: the loop (iceoryx2 WaitSet in, Zenoh publishers out).
 
 pub mod commands;
+pub mod error;
 pub mod forward;
 pub mod ros2;
 pub mod run;
 pub mod session;
+pub mod sink;
 pub mod wire;
 
-pub use run::{BridgeError, BridgeReport, run};
+pub use error::BridgeError;
+pub use run::{BridgeReport, run};

@@ -31,42 +31,15 @@ use zenoh::bytes::{Encoding, ZBytes};
 use zenoh::qos::{CongestionControl, Priority};
 
 use crate::commands::CommandServer;
+use crate::error::BridgeError;
 use crate::forward::{LatestSlot, PerRoleLimit, RateLimit, StreamCounters};
+use crate::sink::{Sent, Sink};
 use crate::wire::{self, Stream};
-
-/// Why the bridge stopped.
-#[derive(Debug, thiserror::Error)]
-pub enum BridgeError {
-    #[error(transparent)]
-    Ipc(#[from] IpcError),
-    #[error(transparent)]
-    Session(#[from] crate::session::SessionError),
-    #[error("Zenoh {what} on {key:?}: {detail}")]
-    Declare { what: &'static str, key: String, detail: String },
-}
 
 /// How long past its key's opening a held sample waits for a fresher one:
 /// one 40 ms cycle, so a tile that comes on time goes out, not the one
 /// before it.
 const HOLD_GRACE_NS: u64 = 40_000_000;
-
-/// What became of one sample handed to a [`Sink`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Sent {
-    /// Handed to Zenoh, this many payload bytes.
-    Bytes(usize),
-    /// Zenoh refused it (the session is closing).
-    LinkDown,
-    /// The sample cannot be turned into this output (a NaN pose for TF, an
-    /// unknown range unit for a LaserScan): counted, never sent.
-    Refused,
-}
-
-/// One way out for a stream's samples: the wire bytes on the bridge's own
-/// key, or a ROS 2 message (`crate::ros2::node`).
-pub trait Sink<T> {
-    fn send(&mut self, s: &T) -> Sent;
-}
 
 /// The group's own stream: the wire type's bytes as they are.
 struct RawSink {

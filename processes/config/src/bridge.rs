@@ -5,7 +5,8 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-use crate::{Ros2Config, Validate, Violations};
+use crate::ros2::Ros2Config;
+use crate::validate::{Validate, Violations};
 
 /// A Zenoh session's role (the `mode` of Zenoh's own configuration).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]

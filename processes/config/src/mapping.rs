@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-use crate::{Validate, Violations};
+use crate::validate::{Validate, Violations};
 
 /// Which σ(ρ) of the range table (docs/system.md §1) the DAF threshold uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

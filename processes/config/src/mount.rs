@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::{Validate, Violations};
+use crate::validate::{Validate, Violations};
 
 /// Frames: O_r on the wheel-contact plane; pan axis O_1 at `d0_m` above it;
 /// the scanner centre O₂ at `d1_m` along z₁ and `d2_m` along x₁ from O_1.

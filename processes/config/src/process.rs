@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-use crate::{Validate, Violations};
+use crate::validate::{Validate, Violations};
 
 /// iceoryx2 settings of the process group. Every process of one group must
 /// use the same `root_path` and `prefix`; tests give each run its own.

@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::{Validate, Violations};
+use crate::validate::{Validate, Violations};
 
 /// What graded cost a cell gets from the map (docs/system.md §9 decides
 /// free against obstacle; this grades the free cells for navigation).

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-use crate::{Validate, Violations};
+use crate::validate::{Validate, Violations};
 
 /// Hardware limits of the table (docs/system.md §2).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -61,7 +61,9 @@ use tilt3d_shared_types::{
     pose_flags,
 };
 
-use crate::{Progress, Recorder, ReplayError, ReplaySummary, Step, drive};
+use crate::drive::{Progress, Step, drive};
+use crate::error::ReplayError;
+use crate::outputs::{Recorder, ReplaySummary};
 
 /// Stamp of scan 0, ns.
 pub const T0_NS: u64 = 1_000_000_000;

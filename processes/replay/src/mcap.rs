@@ -58,7 +58,9 @@ use tilt3d_viz::StampClock;
 use tilt3d_viz::raw::{RawWire, decode};
 use tilt3d_viz::recording::{CLOCK_METADATA_NAME, CLOCK_METADATA_OFFSET_KEY};
 
-use crate::{Progress, Recorder, ReplayError, ReplaySummary};
+use crate::drive::Progress;
+use crate::error::ReplayError;
+use crate::outputs::{Recorder, ReplaySummary};
 
 /// The MCAP written next to the map export.
 pub const MCAP_FILE: &str = "replay.mcap";

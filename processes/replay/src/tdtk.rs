@@ -35,7 +35,10 @@ use tilt3d_mapper::Mapper;
 use tilt3d_mapper::datasets::tdtk as dataset;
 use tilt3d_mapper::frames::{WorldPose, robot_to_world, scanner_to_robot};
 
-use crate::{Progress, Recorder, ReplayError, ReplaySummary, Step, drive, eq6_angles_deg};
+use crate::attitude::eq6_angles_deg;
+use crate::drive::{Progress, Step, drive};
+use crate::error::ReplayError;
+use crate::outputs::{Recorder, ReplaySummary};
 
 /// Stamp of slice 0, ns (any value after 0: histories refuse nothing here).
 pub const T0_NS: u64 = 1_000_000_000;

@@ -27,7 +27,7 @@ use tilt3d_pose::protocol::BaseSample;
 use tilt3d_shared_types::wrap_deg;
 
 use crate::pty::{DeviceControl, DeviceHandle, PtyLink, garbage};
-use crate::{BaseTruth, BaseTruthSample};
+use crate::truth::{BaseTruth, BaseTruthSample};
 
 /// The scenario's `[robot.noise]` (all 0 = perfect dead reckoning).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]

@@ -55,7 +55,7 @@ use tilt3d_scanner::stream::{DecoderEvent, Direction, RejectCause, StreamDecoder
 use tilt3d_shared_types::LMS_REVOLUTION_NS;
 
 use crate::host_line::{HostLine, HostLineConfig};
-use crate::{Echo, RangeSource, ScanTiming};
+use crate::truth::{Echo, RangeSource, ScanTiming};
 
 /// Type string of BA / 90: 20 characters and a space (docs/lms2xx-protocol.md §3.4:
 /// sicktoolbox looks for `LMS291;S05`, RL expects 21 data bytes).

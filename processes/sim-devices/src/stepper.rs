@@ -37,8 +37,8 @@ use tilt3d_turntable::protocol::{Ack, HostCommand, QUEUE_MAX_US, ack_status};
 use tilt3d_turntable::serial_line::{Decoded, LineDecoder};
 use tilt3d_turntable::{MotionController, MotionError, Received};
 
-use crate::TurntableTruth;
 use crate::pty::{DeviceControl, DeviceHandle, PtyLink, garbage};
+use crate::truth::TurntableTruth;
 
 /// The physical table and its controller.
 #[derive(Debug, Clone, Copy, PartialEq)]

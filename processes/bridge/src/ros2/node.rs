@@ -16,7 +16,8 @@ use zenoh::bytes::ZBytes;
 use zenoh::liveliness::LivelinessToken;
 use zenoh::qos::{CongestionControl, Priority};
 
-use crate::run::{BridgeError, Sent, Sink};
+use crate::error::BridgeError;
+use crate::sink::{Sent, Sink};
 
 /// The node: its identity on the graph and the tokens that keep it there.
 pub struct Ros2Node {
