@@ -53,6 +53,15 @@ fn costmap(export: &MapExport, x0: f64, y0: f64) -> Vec<i8> {
     out
 }
 
+/// The known cells of a costmap from [`costmap`] with corner (x0, y0): the
+/// world centre of each and its cost.
+fn known_cells(c: &[i8], x0: f64, y0: f64) -> impl Iterator<Item = (f64, f64, i8)> + '_ {
+    (0..TILE_CELLS * TILE_CELLS).filter(|&i| c[i] != UNKNOWN).map(move |i| {
+        let (a, b) = (i / TILE_CELLS, i % TILE_CELLS);
+        (x0 + (a as f64 + 0.5) * CELL, y0 + (b as f64 + 0.5) * CELL, c[i])
+    })
+}
+
 /// Costs of the known cells of the tile's middle (away from its edges and
 /// from where the map's coverage ends, where a footprint is half empty).
 fn middle_costs(c: &[i8]) -> Vec<i8> {
@@ -114,24 +123,17 @@ fn a_ten_centimetre_step_is_lethal_and_the_floor_beside_it_is_not() {
     let (x0, y0) = (0.6, -1.5);
     let c = costmap(&e, x0, y0);
     let (mut edge, mut edge_lethal, mut floor, mut floor_lethal) = (0, 0, 0, 0);
-    for a in 0..TILE_CELLS {
-        for b in 0..TILE_CELLS {
-            let v = c[a * TILE_CELLS + b];
-            if v == UNKNOWN {
-                continue;
-            }
-            let (x, y) = (x0 + (a as f64 + 0.5) * CELL, y0 + (b as f64 + 0.5) * CELL);
-            // Distance outside the block's square (0 inside), and to its edge.
-            let (dx, dy) = ((x - 2.0).abs() - 0.3, (y - 0.7).abs() - 0.3);
-            let outside = dx.max(0.0).hypot(dy.max(0.0));
-            let to_edge = if dx <= 0.0 && dy <= 0.0 { -dx.max(dy) } else { outside };
-            if to_edge < 0.05 {
-                edge += 1;
-                edge_lethal += usize::from(v == LETHAL);
-            } else if outside > 0.4 && (0.9..3.3).contains(&x) {
-                floor += 1;
-                floor_lethal += usize::from(v == LETHAL);
-            }
+    for (x, y, v) in known_cells(&c, x0, y0) {
+        // Distance outside the block's square (0 inside), and to its edge.
+        let (dx, dy) = ((x - 2.0).abs() - 0.3, (y - 0.7).abs() - 0.3);
+        let outside = dx.max(0.0).hypot(dy.max(0.0));
+        let to_edge = if dx <= 0.0 && dy <= 0.0 { -dx.max(dy) } else { outside };
+        if to_edge < 0.05 {
+            edge += 1;
+            edge_lethal += usize::from(v == LETHAL);
+        } else if outside > 0.4 && (0.9..3.3).contains(&x) {
+            floor += 1;
+            floor_lethal += usize::from(v == LETHAL);
         }
     }
     eprintln!("step: edge {edge_lethal}/{edge} lethal, floor {floor_lethal}/{floor} lethal");
@@ -165,19 +167,12 @@ fn gravel_costs_more_than_the_flat_floor_beside_it() {
     let (x0, y0) = (0.6, -1.5);
     let c = costmap(&e, x0, y0);
     let (mut gravel, mut floor) = (Vec::new(), Vec::new());
-    for a in 0..TILE_CELLS {
-        for b in 0..TILE_CELLS {
-            let v = c[a * TILE_CELLS + b];
-            if v == UNKNOWN {
-                continue;
-            }
-            let (x, y) = (x0 + (a as f64 + 0.5) * CELL, y0 + (b as f64 + 0.5) * CELL);
-            if (1.7..2.5).contains(&x) && (0.45..0.75).contains(&y) {
-                gravel.push(v);
-            } else if (1.7..2.5).contains(&x) && (-0.75..-0.45).contains(&y) {
-                // The same stretch on the other side of the path.
-                floor.push(v);
-            }
+    for (x, y, v) in known_cells(&c, x0, y0) {
+        if (1.7..2.5).contains(&x) && (0.45..0.75).contains(&y) {
+            gravel.push(v);
+        } else if (1.7..2.5).contains(&x) && (-0.75..-0.45).contains(&y) {
+            // The same stretch on the other side of the path.
+            floor.push(v);
         }
     }
     let mean = |v: &[i8]| v.iter().map(|&x| f64::from(x)).sum::<f64>() / v.len() as f64;

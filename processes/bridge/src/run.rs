@@ -274,8 +274,9 @@ fn ros2_outlets(
     session: &zenoh::Session,
     cfg: &RobotConfig,
 ) -> Result<(Option<crate::ros2::node::Ros2Node>, Ros2Outlets), BridgeError> {
-    use crate::ros2::node::{CostmapSink, ElevationSink, FrontStripSink, LaserScanSink, Ros2Node, TableTap, TfSink};
+    use crate::ros2::node::{FrontStripSink, LaserScanSink, Ros2Node, TableTap, TfSink, TileSink};
     use tilt3d_ros2::graph::{self, Qos};
+    use tilt3d_ros2::layers::{CostmapEncoder, ElevationEncoder};
     let r = &cfg.bridge.ros2;
     if !r.enabled {
         return Ok((None, Ros2Outlets::default()));
@@ -286,13 +287,21 @@ fn ros2_outlets(
     // A map layer keeps one message: a late subscriber wants the newest only.
     if on(r.rates.costmap_hz) {
         let t = node.topic(session, "~/costmap", &graph::OCCUPANCY_GRID, Qos::reliable(1), Priority::Data)?;
-        out.costmap =
-            Outlet::new(ROS2_COSTMAP, r.rates.costmap_hz, Limiting::Latest, Box::new(CostmapSink::new(t, cfg)));
+        out.costmap = Outlet::new(
+            ROS2_COSTMAP,
+            r.rates.costmap_hz,
+            Limiting::Latest,
+            Box::new(TileSink::new(t, CostmapEncoder::new(cfg))),
+        );
     }
     if on(r.rates.elevation_hz) {
         let t = node.topic(session, "~/elevation", &graph::OCCUPANCY_GRID, Qos::reliable(1), Priority::DataLow)?;
-        out.elevation =
-            Outlet::new(ROS2_ELEVATION, r.rates.elevation_hz, Limiting::Latest, Box::new(ElevationSink::new(t, cfg)));
+        out.elevation = Outlet::new(
+            ROS2_ELEVATION,
+            r.rates.elevation_hz,
+            Limiting::Latest,
+            Box::new(TileSink::new(t, ElevationEncoder::new(cfg))),
+        );
     }
     if on(r.rates.front_strip_hz) {
         let t = node.topic(session, "~/front_strip", &graph::FRONT_STRIP, Qos::reliable(10), Priority::DataHigh)?;

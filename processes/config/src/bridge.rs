@@ -133,7 +133,7 @@ impl Validate for BridgeRates {
             ("heartbeat_hz", self.heartbeat_hz),
             ("scan_hz", self.scan_hz),
         ] {
-            v.range(key, hz, 0.0, 1000.0);
+            v.range(key, hz, crate::limits::RATE_HZ.0, crate::limits::RATE_HZ.1);
         }
     }
 }

@@ -19,6 +19,9 @@ pub const HEIGHT_STEP_M: (f64, f64) = (0.001, 0.5);
 pub const STANDARD_BAUDS: [u32; 9] = [9_600, 19_200, 38_400, 57_600, 115_200, 230_400, 460_800, 500_000, 921_600];
 /// The rates an LMS2xx can be switched to (lms2xx-protocol, command 0x20).
 pub const LMS_BAUDS: [u32; 4] = [9_600, 19_200, 38_400, 500_000];
+/// A stream's rate limit over the bridge (Zenoh keys and ROS 2 topics), Hz;
+/// 0 = not forwarded. Above the fastest stream (200 Hz turntable states).
+pub const RATE_HZ: (f64, f64) = (0.0, 1000.0);
 /// A turntable or scanner angle, degrees: beyond a full turn it is a unit error.
 pub const ANGLE_DEG: (f64, f64) = (-360.0, 360.0);
 

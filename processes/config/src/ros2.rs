@@ -73,7 +73,7 @@ impl Validate for Ros2Rates {
             ("tf_hz", self.tf_hz),
             ("scan_hz", self.scan_hz),
         ] {
-            v.range(key, hz, 0.0, 1000.0);
+            v.range(key, hz, crate::limits::RATE_HZ.0, crate::limits::RATE_HZ.1);
         }
     }
 }

@@ -9,7 +9,7 @@ use std::path::Path;
 use tilt3d_config::RobotConfig;
 use tilt3d_ros2::bag::{BAG_TOPICS, BagWriter};
 use tilt3d_ros2::graph;
-use tilt3d_ros2::layers::{CostmapEncoder, ElevationEncoder, TfEncoder};
+use tilt3d_ros2::layers::{CostmapEncoder, ElevationEncoder, TfEncoder, TileEncoder};
 use tilt3d_ros2::msgs;
 use tilt3d_shared_types::TurntableState;
 use tilt3d_viz::convert::StampClock;
@@ -63,7 +63,7 @@ pub fn recording_to_rosbag2(rec: &Recording, cfg: &RobotConfig, dir: &Path) -> R
     order.sort_by_key(|(stamp, _)| *stamp);
 
     let mut costmap = CostmapEncoder::new(cfg);
-    let elevation = ElevationEncoder::new(cfg);
+    let mut elevation = ElevationEncoder::new(cfg);
     let tf = TfEncoder::new(cfg);
     let mut table: Option<TurntableState> = None;
     let mut buf = Vec::new();

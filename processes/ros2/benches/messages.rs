@@ -7,7 +7,7 @@ use bytemuck::Zeroable;
 use criterion::{Criterion, criterion_group, criterion_main};
 use tilt3d_common::clock::StampClock;
 use tilt3d_config::RobotConfig;
-use tilt3d_ros2::layers::{CostmapEncoder, ElevationEncoder, TfEncoder};
+use tilt3d_ros2::layers::{CostmapEncoder, ElevationEncoder, TfEncoder, TileEncoder};
 use tilt3d_ros2::msgs;
 use tilt3d_shared_types::{
     ELEVATION_UNKNOWN, GridTile, PoseStamped, RangeUnit, ScanPacket, TILE_CELLS, TurntableState,
@@ -42,7 +42,7 @@ fn bench(c: &mut Criterion) {
     let mut buf = Vec::new();
     let mut costmap = CostmapEncoder::new(&cfg);
     c.bench_function("costmap_100x100", |b| b.iter(|| costmap.encode(&mut buf, &t, &clock)));
-    let elevation = ElevationEncoder::new(&cfg);
+    let mut elevation = ElevationEncoder::new(&cfg);
     c.bench_function("elevation_100x100", |b| b.iter(|| elevation.encode(&mut buf, &t, &clock)));
     let mut s = ScanPacket::zeroed();
     s.start_angle_cdeg = -9000;

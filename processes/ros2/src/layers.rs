@@ -86,6 +86,12 @@ pub fn transforms<'a>(
     Some((out, n))
 }
 
+/// A tile as one ROS 2 message, written into a buffer kept from one message
+/// to the next.
+pub trait TileEncoder {
+    fn encode(&mut self, buf: &mut Vec<u8>, tile: &GridTile, clock: &StampClock);
+}
+
 /// `~/costmap` of tiles: the traversability buffers, allocated once.
 pub struct CostmapEncoder {
     traversability: Traversability,
@@ -104,9 +110,11 @@ impl CostmapEncoder {
             cell_m: g.cell_m,
         }
     }
+}
 
+impl TileEncoder for CostmapEncoder {
     /// The costmap of `tile` as an `OccupancyGrid` into `buf`.
-    pub fn encode(&mut self, buf: &mut Vec<u8>, tile: &GridTile, clock: &StampClock) {
+    fn encode(&mut self, buf: &mut Vec<u8>, tile: &GridTile, clock: &StampClock) {
         self.traversability.costmap(tile, &mut self.costs);
         let costs = &self.costs;
         let geometry = tile_geometry(tile, self.cell_m);
@@ -126,8 +134,10 @@ impl ElevationEncoder {
     pub fn new(cfg: &RobotConfig) -> Self {
         Self { frame: cfg.bridge.ros2.frames.map.clone(), cell_m: cfg.grid.cell_m }
     }
+}
 
-    pub fn encode(&self, buf: &mut Vec<u8>, tile: &GridTile, clock: &StampClock) {
+impl TileEncoder for ElevationEncoder {
+    fn encode(&mut self, buf: &mut Vec<u8>, tile: &GridTile, clock: &StampClock) {
         let geometry = tile_geometry(tile, self.cell_m);
         msgs::occupancy_grid(buf, ros_time(clock, tile.stamp_ns), &self.frame, &geometry, |d| {
             transpose_into(d, |i| elevation_value(tile.elevation_steps[i]))

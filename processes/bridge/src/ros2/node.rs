@@ -8,7 +8,7 @@ use std::rc::Rc;
 use tilt3d_common::clock::StampClock;
 use tilt3d_config::{RobotConfig, Ros2Config, Ros2Frames};
 use tilt3d_ros2::graph::{self, NodeIdentity, Qos, RosType};
-use tilt3d_ros2::layers::{CostmapEncoder, ElevationEncoder, TfEncoder};
+use tilt3d_ros2::layers::{TfEncoder, TileEncoder};
 use tilt3d_ros2::msgs;
 use tilt3d_shared_types::{FlatnessVerdict, GridTile, PoseStamped, ScanPacket, TurntableState};
 use zenoh::Wait as _;
@@ -112,38 +112,19 @@ impl Ros2Topic {
     }
 }
 
-/// `~/costmap`: the local map as nav2 reads a costmap layer.
-pub struct CostmapSink {
+/// `~/costmap` and `~/elevation`: a tile through its encoder ([`TileEncoder`]).
+pub struct TileSink<E> {
     pub topic: Ros2Topic,
-    encoder: CostmapEncoder,
+    encoder: E,
 }
 
-impl CostmapSink {
-    pub fn new(topic: Ros2Topic, cfg: &RobotConfig) -> Self {
-        Self { topic, encoder: CostmapEncoder::new(cfg) }
+impl<E: TileEncoder> TileSink<E> {
+    pub fn new(topic: Ros2Topic, encoder: E) -> Self {
+        Self { topic, encoder }
     }
 }
 
-impl Sink<GridTile> for CostmapSink {
-    fn send(&mut self, tile: &GridTile) -> Sent {
-        self.encoder.encode(&mut self.topic.buf, tile, &self.topic.clock);
-        self.topic.put()
-    }
-}
-
-/// `~/elevation`: heights as an `OccupancyGrid` (docs/ros2.md).
-pub struct ElevationSink {
-    pub topic: Ros2Topic,
-    encoder: ElevationEncoder,
-}
-
-impl ElevationSink {
-    pub fn new(topic: Ros2Topic, cfg: &RobotConfig) -> Self {
-        Self { topic, encoder: ElevationEncoder::new(cfg) }
-    }
-}
-
-impl Sink<GridTile> for ElevationSink {
+impl<E: TileEncoder> Sink<GridTile> for TileSink<E> {
     fn send(&mut self, tile: &GridTile) -> Sent {
         self.encoder.encode(&mut self.topic.buf, tile, &self.topic.clock);
         self.topic.put()
